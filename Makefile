@@ -1,0 +1,39 @@
+# One-command set-up: every target creates .venv and installs what it needs.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+DEMO_OUT ?= demo-output
+
+.PHONY: demo test test-slow clean help
+
+help:
+	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign into $(DEMO_OUT)/"
+	@echo "make test       create .venv, install ebm with test extras, run the default test suite"
+	@echo "make test-slow  the slow tests only (marked 'slow')"
+	@echo "make clean      remove .venv and generated output"
+
+$(VENV)/.python-ok:
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "ebm needs Python >= 3.11, found " + sys.version.split()[0])'
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	@touch $@
+
+$(VENV)/.installed: pyproject.toml $(VENV)/.python-ok
+	$(PY) -m pip install --quiet -e .
+	@touch $@
+
+$(VENV)/.installed-test: pyproject.toml $(VENV)/.python-ok
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $@ $(VENV)/.installed
+
+demo: $(VENV)/.installed
+	$(VENV)/bin/ebm simulate --out $(DEMO_OUT)
+
+test: $(VENV)/.installed-test
+	$(PY) -m pytest
+
+test-slow: $(VENV)/.installed-test
+	$(PY) -m pytest -m slow
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache

@@ -1,0 +1,479 @@
+"""The aircraft: mass properties, geometry, sensors and tuning (Aircraft file v1 of DESIGN.md).
+
+:func:`aircraft_from_dict` validates a parsed Aircraft file and returns a
+frozen :class:`Aircraft`; :func:`aircraft_to_dict` writes one back with every
+default made explicit.  Reading the JSON file itself is ``ebm.io``'s job.
+Built-in aircraft are in :mod:`ebm.builtin_aircraft`.
+
+Aircraft file v1 (SI units, body axes x forward, y right, z down; positions
+from the centre of mass)::
+
+    name                      str, required
+    mass                      [kg] > 0, required
+    inertia                   {Ixx, Iyy, Izz, Ixz} [kg m^2], required; Ixz = integral x z dm
+    wing_area, span, chord    [m^2], [m], [m] > 0, required
+    aero_reference            [m] (3,), default [0, 0, 0]: moment reference point of
+                              the identified moment coefficients
+    engine_angular_momentum   [kg m^2/s] (3,), default [0, 0, 0] (no rotating parts)
+    controls                  list of control names, default ["de", "da", "dr"];
+                              must hold de, da, dr; others named d<name>
+    sensors                   required:
+      accelerometer           {position (3,) required, sigma [m/s^2]}
+      angular_accelerometer   {sigma [rad/s^2]}            optional
+      gyro                    {sigma [rad/s]}              optional
+      airspeed                {position (3,) required, sigma [m/s]}
+      vanes                   {alpha_<id>|beta_<id>: {kind: alpha|beta, position (3,), sigma [rad]}},
+                              at least one alpha and one beta vane
+      altimeter               {sigma [m]}                  optional
+    filter                    optional tuning overrides, see :data:`FILTER_KEYS`
+    subspaces                 {alpha_edges_deg, beta_edges_deg, fold_sideslip}, default Table 1
+    version                   optional, must be 1 (extension: lets a file say its format)
+    notes                     optional {key: text} (extension: provenance of the values)
+
+Unknown keys are an error, not ignored, so that a misspelt key cannot
+silently fall back to a default.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+from .states import StateLayout
+
+__all__ = [
+    "Aircraft",
+    "AircraftError",
+    "Inertia",
+    "Vane",
+    "Sensors",
+    "SubspaceConfig",
+    "aircraft_from_dict",
+    "aircraft_to_dict",
+    "DEFAULT_SIGMA",
+    "TABLE1_ALPHA_EDGES_DEG",
+    "TABLE1_BETA_EDGES_DEG",
+    "FILTER_KEYS",
+]
+
+#: Table 1 of the paper: angle-of-attack band edges [deg] (columns 1..10).
+TABLE1_ALPHA_EDGES_DEG: tuple[float, ...] = (-2, 2, 5, 8, 11, 14, 17, 20, 23, 26, 30)
+#: Table 1 of the paper: sideslip band edges [deg] (rows A..E), ERRATA.md.
+TABLE1_BETA_EDGES_DEG: tuple[float, ...] = (0, 2, 5, 8, 12, 17)
+
+#: Default sensor noise standard deviations (SI) when a file gives none.
+#: The values are the placeholders of reference/aircraft.md ("Sensors") and the
+#: DESIGN.md example; Ref. 3 of the paper, which had the real ones, was not found.
+DEFAULT_SIGMA: Mapping[str, float] = MappingProxyType(
+    {
+        "accelerometer": 0.3 * 0.3048,  # 0.3 ft/s^2 [m/s^2]
+        "angular_accelerometer": 0.05,  # [rad/s^2] DESIGN.md example
+        "gyro": 0.003,  # [rad/s]
+        "airspeed": 0.5 * 0.3048,  # 0.5 ft/s [m/s]
+        "vane": math.radians(0.25),  # 0.25 deg [rad]
+        "altimeter": 1.0,  # [m] DESIGN.md example
+    }
+)
+
+#: Keys of the optional ``filter`` section (their use is the estimator's; validated here):
+#: ``initial_sigma`` {state: sigma} and ``process_noise`` {state: spectral density}
+#: override the defaults per state name, ``measurement_sigma`` {channel: sigma}
+#: overrides a sensor's sigma, ``rk4_substeps`` (int >= 1) sets the propagation
+#: substeps per sample, ``trim_seconds`` (> 0) the default trim segment length.
+FILTER_KEYS: tuple[str, ...] = ("initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds")
+
+_CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
+_VANE_RE = re.compile(r"^(alpha|beta)_[A-Za-z0-9][A-Za-z0-9_]*$")
+
+
+class AircraftError(ValueError):
+    """An Aircraft file that is not valid; the message names the key and the value."""
+
+
+@dataclass(frozen=True)
+class Inertia:
+    """Inertia about the centre of mass, body axes [kg m^2]; ``Ixz`` = integral of x z dm."""
+
+    Ixx: float
+    Iyy: float
+    Izz: float
+    Ixz: float = 0.0
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The inertia tensor, shape (3, 3), with -Ixz off the diagonal (symmetric airframe)."""
+        return np.array([[self.Ixx, 0.0, -self.Ixz], [0.0, self.Iyy, 0.0], [-self.Ixz, 0.0, self.Izz]])
+
+    @property
+    def gamma(self) -> float:
+        """``Ixx Izz - Ixz^2`` [kg^2 m^4] (the paper's I^2)."""
+        return self.Ixx * self.Izz - self.Ixz**2
+
+
+@dataclass(frozen=True)
+class Vane:
+    """An air-data vane: ``kind`` 'alpha' or 'beta', ``position`` [m] from the centre of mass, ``sigma`` [rad]."""
+
+    name: str
+    kind: str
+    position: tuple[float, float, float]
+    sigma: float
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Sensor installation and noise (Eqs. 9-18); positions [m] from the centre of mass."""
+
+    accelerometer_position: tuple[float, float, float]
+    airspeed_position: tuple[float, float, float]
+    vanes: tuple[Vane, ...]
+    accelerometer_sigma: float = DEFAULT_SIGMA["accelerometer"]
+    angular_accelerometer_sigma: float = DEFAULT_SIGMA["angular_accelerometer"]
+    gyro_sigma: float = DEFAULT_SIGMA["gyro"]
+    airspeed_sigma: float = DEFAULT_SIGMA["airspeed"]
+    altimeter_sigma: float = DEFAULT_SIGMA["altimeter"]
+
+    def vane(self, name: str) -> Vane:
+        """The vane called ``name``."""
+        for v in self.vanes:
+            if v.name == name:
+                return v
+        raise KeyError(f"no vane named '{name}' (vanes: {', '.join(v.name for v in self.vanes)})")
+
+
+@dataclass(frozen=True)
+class SubspaceConfig:
+    """The alpha/beta grid of Table 1 (band edges in degrees)."""
+
+    alpha_edges_deg: tuple[float, ...] = TABLE1_ALPHA_EDGES_DEG
+    beta_edges_deg: tuple[float, ...] = TABLE1_BETA_EDGES_DEG
+    fold_sideslip: bool = True
+
+
+@dataclass(frozen=True)
+class Aircraft:
+    """Everything the estimator and modeler need to know about an airframe and its sensors.
+
+    SI units throughout: mass [kg], inertia [kg m^2], areas [m^2], lengths [m],
+    angular momentum [kg m^2/s].
+    """
+
+    name: str
+    mass: float
+    inertia: Inertia
+    wing_area: float
+    span: float
+    chord: float
+    sensors: Sensors
+    aero_reference: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    engine_angular_momentum: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    controls: tuple[str, ...] = ("de", "da", "dr")
+    filter: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    subspaces: SubspaceConfig = SubspaceConfig()
+    notes: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def layout(self) -> StateLayout:
+        """The estimation state layout for this aircraft's vanes (38 states with the paper's three)."""
+        return StateLayout(vanes=tuple(v.name for v in self.sensors.vanes))
+
+    def replace(self, **changes) -> "Aircraft":
+        """A copy with ``changes`` applied (as ``dataclasses.replace``), validated again."""
+        changed = dataclasses.replace(self, **changes)
+        return aircraft_from_dict(aircraft_to_dict(changed), source=f"{self.name} (modified)")
+
+
+# ---------------------------------------------------------------------------
+# validation
+
+
+def json_like(value: Any) -> str:
+    """Short printable form of a JSON value for error messages."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _keys(source: str, d: Any, path: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
+    where = path or "the file"
+    if not isinstance(d, Mapping):
+        raise AircraftError(f"{source}: {where} must be a JSON object, got {type(d).__name__} {json_like(d)}")
+    for k in d:
+        if k not in allowed:
+            close = [a for a in allowed if a.lower() == str(k).lower() or _similar(str(k), a)]
+            hint = f"; did you mean '{close[0]}'?" if close else f"; allowed: {', '.join(allowed)}"
+            raise AircraftError(f"{source}: unknown key '{_join(path, k)}'{hint}")
+    for k in required:
+        if k not in d:
+            raise AircraftError(f"{source}: missing required key '{_join(path, k)}'")
+    return dict(d)
+
+
+def _similar(a: str, b: str) -> bool:
+    """True when ``a`` is one edit (substitution, insertion, deletion, swap) away from ``b``."""
+    if a == b:
+        return False
+    if abs(len(a) - len(b)) > 1:
+        return False
+    if len(a) == len(b):
+        diff = [i for i in range(len(a)) if a[i] != b[i]]
+        return len(diff) == 1 or (len(diff) == 2 and a[diff[0]] == b[diff[1]] and a[diff[1]] == b[diff[0]])
+    short, long_ = (a, b) if len(a) < len(b) else (b, a)
+    return any(long_[:i] + long_[i + 1 :] == short for i in range(len(long_)))
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+def _number(source: str, value: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise AircraftError(f"{source}: {key} = {json_like(value)}: must be a number")
+    x = float(value)
+    if not math.isfinite(x):
+        raise AircraftError(f"{source}: {key} = {value!r}: must be finite")
+    if positive and x <= 0:
+        raise AircraftError(f"{source}: {key} = {value!r}: must be > 0")
+    if nonnegative and x < 0:
+        raise AircraftError(f"{source}: {key} = {value!r}: must be >= 0")
+    return x
+
+
+def _vector3(source: str, value: Any, key: str) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise AircraftError(f"{source}: {key} = {json_like(value)}: must be a list of 3 numbers [x, y, z] in metres")
+    return tuple(_number(source, v, f"{key}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
+
+
+def _check_inertia(source: str, I: Inertia) -> None:
+    rel = 1e-6  # tolerance for rounding in published values
+    A, B, C, E = I.Ixx, I.Iyy, I.Izz, I.Ixz
+    if A * C - E * E <= 0:
+        raise AircraftError(
+            f"{source}: inertia.Ixz = {E!r}: inertia matrix is not positive definite "
+            f"(Ixx Izz - Ixz^2 = {A * C - E * E:.6g} kg^2 m^4 must be > 0)"
+        )
+    for lhs_names, lhs, rhs_name, rhs in (
+        (("Ixx", "Iyy"), A + B, "Izz", C),
+        (("Iyy", "Izz"), B + C, "Ixx", A),
+        (("Ixx", "Izz"), A + C, "Iyy", B),
+    ):
+        if lhs < rhs * (1 - rel):
+            raise AircraftError(
+                f"{source}: inertia.{rhs_name} = {rhs!r}: violates the triangle inequality of a rigid body "
+                f"({lhs_names[0]} + {lhs_names[1]} = {lhs:.6g} must be >= {rhs_name} = {rhs:.6g} kg m^2)"
+            )
+    # integral x^2 dm and z^2 dm from the diagonal; Cauchy-Schwarz bounds the product of inertia
+    x2 = max((B + C - A) / 2.0, 0.0)
+    z2 = max((A + B - C) / 2.0, 0.0)
+    if E * E > x2 * z2 * (1 + rel) + 1e-12:
+        raise AircraftError(
+            f"{source}: inertia.Ixz = {E!r}: too large for the diagonal moments "
+            f"(|Ixz| must be <= sqrt(int x^2 dm * int z^2 dm) = {math.sqrt(x2 * z2):.6g} kg m^2)"
+        )
+
+
+def _sigma(source: str, d: dict, path: str, default: float) -> float:
+    if "sigma" not in d:
+        return default
+    return _number(source, d["sigma"], f"{path}.sigma", positive=True)
+
+
+def _sensors(source: str, d: Any) -> Sensors:
+    d = _keys(
+        source,
+        d,
+        "sensors",
+        ("accelerometer", "angular_accelerometer", "gyro", "airspeed", "vanes", "altimeter"),
+        ("accelerometer", "airspeed", "vanes"),
+    )
+    acc = _keys(source, d["accelerometer"], "sensors.accelerometer", ("position", "sigma"), ("position",))
+    asp = _keys(source, d["airspeed"], "sensors.airspeed", ("position", "sigma"), ("position",))
+    angacc = _keys(source, d.get("angular_accelerometer", {}), "sensors.angular_accelerometer", ("sigma",))
+    gyro = _keys(source, d.get("gyro", {}), "sensors.gyro", ("sigma",))
+    alt = _keys(source, d.get("altimeter", {}), "sensors.altimeter", ("sigma",))
+    vanes_d = d["vanes"]
+    if not isinstance(vanes_d, Mapping) or not vanes_d:
+        raise AircraftError(f"{source}: sensors.vanes = {json_like(vanes_d)}: must be an object of named vanes")
+    vanes = []
+    for name, vd in vanes_d.items():
+        path = f"sensors.vanes.{name}"
+        vd = _keys(source, vd, path, ("kind", "position", "sigma"), ("kind", "position"))
+        kind = vd["kind"]
+        if kind not in ("alpha", "beta"):
+            raise AircraftError(f"{source}: {path}.kind = {json_like(kind)}: must be 'alpha' or 'beta'")
+        if not _VANE_RE.match(str(name)) or not str(name).startswith(kind + "_"):
+            raise AircraftError(
+                f"{source}: {path}: a {kind} vane must be named '{kind}_<id>' (its log channel), got '{name}'"
+            )
+        vanes.append(Vane(str(name), kind, _vector3(source, vd["position"], f"{path}.position"), _sigma(source, vd, path, DEFAULT_SIGMA["vane"])))
+    for kind in ("alpha", "beta"):
+        if not any(v.kind == kind for v in vanes):
+            raise AircraftError(f"{source}: sensors.vanes: needs at least one {kind} vane (kind: '{kind}')")
+    return Sensors(
+        accelerometer_position=_vector3(source, acc["position"], "sensors.accelerometer.position"),
+        airspeed_position=_vector3(source, asp["position"], "sensors.airspeed.position"),
+        vanes=tuple(vanes),
+        accelerometer_sigma=_sigma(source, acc, "sensors.accelerometer", DEFAULT_SIGMA["accelerometer"]),
+        angular_accelerometer_sigma=_sigma(source, angacc, "sensors.angular_accelerometer", DEFAULT_SIGMA["angular_accelerometer"]),
+        gyro_sigma=_sigma(source, gyro, "sensors.gyro", DEFAULT_SIGMA["gyro"]),
+        airspeed_sigma=_sigma(source, asp, "sensors.airspeed", DEFAULT_SIGMA["airspeed"]),
+        altimeter_sigma=_sigma(source, alt, "sensors.altimeter", DEFAULT_SIGMA["altimeter"]),
+    )
+
+
+def _edges(source: str, value: Any, key: str) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) < 2:
+        raise AircraftError(f"{source}: {key} = {json_like(value)}: must be a list of at least 2 band edges in degrees")
+    edges = tuple(_number(source, v, f"{key}[{i}]") for i, v in enumerate(value))
+    for i in range(1, len(edges)):
+        if edges[i] <= edges[i - 1]:
+            raise AircraftError(f"{source}: {key}[{i}] = {edges[i]!r}: band edges must increase (previous {edges[i - 1]!r})")
+    return edges
+
+
+def _subspaces(source: str, d: Any) -> SubspaceConfig:
+    d = _keys(source, d, "subspaces", ("alpha_edges_deg", "beta_edges_deg", "fold_sideslip"))
+    fold = d.get("fold_sideslip", True)
+    if not isinstance(fold, bool):
+        raise AircraftError(f"{source}: subspaces.fold_sideslip = {json_like(fold)}: must be true or false")
+    a = _edges(source, d.get("alpha_edges_deg", TABLE1_ALPHA_EDGES_DEG), "subspaces.alpha_edges_deg")
+    b = _edges(source, d.get("beta_edges_deg", TABLE1_BETA_EDGES_DEG), "subspaces.beta_edges_deg")
+    if fold and b[0] < 0:
+        raise AircraftError(f"{source}: subspaces.beta_edges_deg[0] = {b[0]!r}: with fold_sideslip the first edge must be >= 0")
+    return SubspaceConfig(a, b, fold)
+
+
+def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
+    d = _keys(source, d, "filter", FILTER_KEYS)
+    out: dict[str, Any] = {}
+    for key in ("initial_sigma", "process_noise"):
+        if key in d:
+            m = _keys(source, d[key], f"filter.{key}", layout.names)
+            out[key] = MappingProxyType({k: _number(source, v, f"filter.{key}.{k}", nonnegative=True) for k, v in m.items()})
+    if "measurement_sigma" in d:
+        m = d["measurement_sigma"]
+        if not isinstance(m, Mapping):
+            raise AircraftError(f"{source}: filter.measurement_sigma = {json_like(m)}: must be an object {{channel: sigma}}")
+        out["measurement_sigma"] = MappingProxyType(
+            {str(k): _number(source, v, f"filter.measurement_sigma.{k}", positive=True) for k, v in m.items()}
+        )
+    if "rk4_substeps" in d:
+        n = d["rk4_substeps"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise AircraftError(f"{source}: filter.rk4_substeps = {json_like(n)}: must be an integer >= 1")
+        out["rk4_substeps"] = n
+    if "trim_seconds" in d:
+        out["trim_seconds"] = _number(source, d["trim_seconds"], "filter.trim_seconds", positive=True)
+    return MappingProxyType(out)
+
+
+def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
+    """Validate a parsed Aircraft file v1 and build the :class:`Aircraft`.
+
+    Parameters
+    ----------
+    d : dict
+        The parsed JSON object.
+    source : str
+        What to call the file in error messages (usually its path).
+
+    Raises
+    ------
+    AircraftError
+        Unknown or missing keys, wrong types, non-positive mass or geometry, an
+        inertia matrix that is not positive definite or violates the triangle
+        inequalities; the message names the key and the value.
+    """
+    d = _keys(
+        source,
+        d,
+        "",
+        (
+            "version", "name", "mass", "inertia", "wing_area", "span", "chord", "aero_reference",
+            "engine_angular_momentum", "controls", "sensors", "filter", "subspaces", "notes",
+        ),
+        ("name", "mass", "inertia", "wing_area", "span", "chord", "sensors"),
+    )
+    if "version" in d and (isinstance(d["version"], bool) or d["version"] != 1):
+        raise AircraftError(f"{source}: version = {json_like(d['version'])}: this is Aircraft file v1 (version 1)")
+    name = d["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise AircraftError(f"{source}: name = {json_like(name)}: must be a non-empty string")
+    inertia_d = _keys(source, d["inertia"], "inertia", ("Ixx", "Iyy", "Izz", "Ixz"), ("Ixx", "Iyy", "Izz", "Ixz"))
+    inertia = Inertia(
+        Ixx=_number(source, inertia_d["Ixx"], "inertia.Ixx", positive=True),
+        Iyy=_number(source, inertia_d["Iyy"], "inertia.Iyy", positive=True),
+        Izz=_number(source, inertia_d["Izz"], "inertia.Izz", positive=True),
+        Ixz=_number(source, inertia_d["Ixz"], "inertia.Ixz"),
+    )
+    _check_inertia(source, inertia)
+    controls = d.get("controls", ["de", "da", "dr"])
+    if not isinstance(controls, (list, tuple)) or not all(isinstance(c, str) for c in controls):
+        raise AircraftError(f"{source}: controls = {json_like(controls)}: must be a list of control names")
+    for c in controls:
+        if not _CONTROL_RE.match(c):
+            raise AircraftError(f"{source}: controls = {json_like(controls)}: '{c}' is not a control name (d<name>, e.g. dsp)")
+    if len(set(controls)) != len(controls):
+        raise AircraftError(f"{source}: controls = {json_like(controls)}: names repeat")
+    for c in ("de", "da", "dr"):
+        if c not in controls:
+            raise AircraftError(f"{source}: controls = {json_like(controls)}: must include '{c}'")
+    sensors = _sensors(source, d["sensors"])
+    notes = d.get("notes", {})
+    if not isinstance(notes, Mapping) or not all(isinstance(v, str) for v in notes.values()):
+        raise AircraftError(f"{source}: notes = {json_like(notes)}: must be an object of text values")
+    layout = StateLayout(vanes=tuple(v.name for v in sensors.vanes))
+    return Aircraft(
+        name=name.strip(),
+        mass=_number(source, d["mass"], "mass", positive=True),
+        inertia=inertia,
+        wing_area=_number(source, d["wing_area"], "wing_area", positive=True),
+        span=_number(source, d["span"], "span", positive=True),
+        chord=_number(source, d["chord"], "chord", positive=True),
+        sensors=sensors,
+        aero_reference=_vector3(source, d.get("aero_reference", [0.0, 0.0, 0.0]), "aero_reference"),
+        engine_angular_momentum=_vector3(source, d.get("engine_angular_momentum", [0.0, 0.0, 0.0]), "engine_angular_momentum"),
+        controls=tuple(controls),
+        subspaces=_subspaces(source, d.get("subspaces", {})),
+        notes=MappingProxyType(dict(notes)),
+        filter=_filter(source, d.get("filter", {}), layout),
+    )
+
+
+def aircraft_to_dict(ac: Aircraft) -> dict:
+    """The Aircraft file v1 object of ``ac`` (every default explicit; JSON-serialisable)."""
+    s = ac.sensors
+    out = {
+        "version": 1,
+        "name": ac.name,
+        "mass": ac.mass,
+        "inertia": {"Ixx": ac.inertia.Ixx, "Iyy": ac.inertia.Iyy, "Izz": ac.inertia.Izz, "Ixz": ac.inertia.Ixz},
+        "wing_area": ac.wing_area,
+        "span": ac.span,
+        "chord": ac.chord,
+        "aero_reference": list(ac.aero_reference),
+        "engine_angular_momentum": list(ac.engine_angular_momentum),
+        "controls": list(ac.controls),
+        "sensors": {
+            "accelerometer": {"position": list(s.accelerometer_position), "sigma": s.accelerometer_sigma},
+            "angular_accelerometer": {"sigma": s.angular_accelerometer_sigma},
+            "gyro": {"sigma": s.gyro_sigma},
+            "airspeed": {"position": list(s.airspeed_position), "sigma": s.airspeed_sigma},
+            "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": v.sigma} for v in s.vanes},
+            "altimeter": {"sigma": s.altimeter_sigma},
+        },
+        "filter": {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in ac.filter.items()},
+        "subspaces": {
+            "alpha_edges_deg": list(ac.subspaces.alpha_edges_deg),
+            "beta_edges_deg": list(ac.subspaces.beta_edges_deg),
+            "fold_sideslip": ac.subspaces.fold_sideslip,
+        },
+    }
+    if ac.notes:
+        out["notes"] = dict(ac.notes)
+    return out

@@ -1,0 +1,153 @@
+"""The ``ebm`` command line.
+
+``ebm simulate`` makes a synthetic flight-test campaign (the Schweizer 2-32 of
+the paper by default) with its truth; later steps of the pipeline add their
+own subcommands.  Errors are one line on stderr with a non-zero exit status
+(2 for bad usage, 1 for anything else); no tracebacks.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+
+__all__ = ["main", "build_parser"]
+
+_DESCRIPTION = """\
+Estimation-Before-Modeling (Sri-Jayantha & Stengel, J. Aircraft 1988): turn
+flight-test logs of stalls, doublets and post-stall gyrations into nonlinear
+aerodynamic models.  Units are SI inside; files say their units in brackets.
+
+commands:
+  simulate   make a synthetic flight-test campaign (logs + truth) to try the method on
+"""
+
+_SIMULATE_DESCRIPTION = """\
+Simulate a flight-test campaign and write it as an aircraft would bring it home.
+
+The default campaign is the paper's: elevator pumping (short period), aileron
+and rudder pumping (Dutch roll), rudder pumping, and twelve random three-axis
+maneuvers into the stall, seven with post-stall gyrations; then an inside loop
+through 90 deg pitch that Euler-angle code cannot follow.  Each maneuver is
+about 25 s after a 3 s trim segment, sampled at 20 Hz through the paper's
+6.5 Hz Bessel presampling filter with 12-bit quantisation, noise of the
+aircraft file's sigmas, gyro biases and vane scale and bias errors.
+
+Writes
+  OUT/aircraft.json         the Aircraft file v1 the logs belong to
+  OUT/logs/NN-<name>.csv    Maneuver log v1 files (SI units in the header)
+  OUT/truth/NN-<name>.csv   true states (every estimation state by name),
+                            coefficients CX..Cn, CL, CD, alpha, beta, ... at the samples
+  OUT/truth/campaign.json   seed, concealed effects, truth parameters, calibrations,
+                            noise levels and the Table-1 sample counts
+and prints the number of samples in each alpha/beta subspace of Table 1.
+
+Concealed effects (--effect) change only the truth; the aircraft file and the
+logs' metadata do not mention them.  Everything follows from --seed.
+"""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .builtin_aircraft import BUILTIN_AIRCRAFT, DEFAULT_AIRCRAFT
+    from .flighttest import DEFAULT_MANEUVERS, EFFECTS, TRUTH_AERO
+
+    parser = argparse.ArgumentParser(prog="ebm", description=_DESCRIPTION, formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"ebm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def _params(cls):
+        return ", ".join(f"{k}={v:g} {cls.units.get(k, '')}".strip() for k, v in cls.defaults.items())
+
+    effects_help = "; ".join(f"{name} ({_params(cls)}): {cls.description}" for name, cls in EFFECTS.items())
+    s = sub.add_parser("simulate", help="make a synthetic flight-test campaign", description=_SIMULATE_DESCRIPTION, formatter_class=_Formatter)
+    s.add_argument("--aircraft", default=DEFAULT_AIRCRAFT, metavar="NAME|FILE",
+                   help=f"built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)}) or an Aircraft file v1 (JSON); default {DEFAULT_AIRCRAFT}")
+    s.add_argument("--aero", choices=sorted(TRUTH_AERO), default=None,
+                   help="truth aerodynamic model (default: the built-in aircraft's own; schweizer-2-32 for a file)")
+    s.add_argument("--seed", type=int, default=0, help="seed of every random choice: inputs, calibrations, noise (default 0)")
+    s.add_argument("--maneuvers", type=int, default=DEFAULT_MANEUVERS, metavar="N",
+                   help=f"number of maneuvers: the first N of the paper's 15 and the loop; more adds random and stall maneuvers (default {DEFAULT_MANEUVERS})")
+    s.add_argument("--effect", action="append", default=[], metavar="NAME[:param=value,...]",
+                   help=f"concealed effect in the truth, repeatable. Effects: {effects_help}")
+    s.add_argument("--noise-scale", type=float, default=1.0, help="factor on the aircraft file's sensor sigmas; 0 for noise-free logs (default 1)")
+    s.add_argument("--no-quantization", action="store_true", help="skip the 12-bit quantisation")
+    s.add_argument("--no-presample-filter", action="store_true", help="skip the 6.5 Hz Bessel presampling filter")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--force", action="store_true", help="replace the logs and truth of an earlier run in DIR")
+    s.add_argument("--quiet", action="store_true", help="print only errors")
+    s.set_defaults(func=_simulate)
+    return parser
+
+
+def _simulate(args) -> int:
+    from .builtin_aircraft import BUILTIN_AIRCRAFT
+    from .flighttest import TRUTH_AERO, SensorModel, parse_effect_spec, simulate_campaign
+    from .io import resolve_aircraft, write_campaign
+
+    if args.maneuvers < 1:
+        raise _UsageError(f"--maneuvers {args.maneuvers}: need at least 1")
+    if args.noise_scale < 0:
+        raise _UsageError(f"--noise-scale {args.noise_scale}: must be >= 0")
+    aircraft = resolve_aircraft(args.aircraft)
+    aero_name = args.aero or (args.aircraft if args.aircraft in BUILTIN_AIRCRAFT else "schweizer-2-32")
+    effects = [parse_effect_spec(spec) for spec in args.effect]
+    sensors = SensorModel(
+        noise_scale=args.noise_scale,
+        quantization_bits=None if args.no_quantization else 12,
+        presample_cutoff_hz=None if args.no_presample_filter else 6.5,
+    )
+    say = (lambda *a: None) if args.quiet else print
+    say(f"simulating {args.maneuvers} maneuvers of {aircraft.name} (truth aerodynamics: {aero_name}, seed {args.seed}"
+        + (f", effects: {', '.join(map(repr, effects))}" if effects else "") + ")")
+    t0 = time.perf_counter()
+    campaign = simulate_campaign(aircraft, TRUTH_AERO[aero_name](), args.maneuvers, args.seed, effects, sensors)
+    written = write_campaign(args.out, campaign, force=args.force)
+    if args.quiet:
+        return 0
+    say(f"done in {time.perf_counter() - t0:.1f} s; stall speed {campaign.stall_speed:.1f} m/s TAS at 2200 m\n")
+    say(f"{'maneuver':28s} {'samples':>7s} {'alpha [deg]':>14s} {'|beta| max':>10s} {'V [m/s]':>12s}")
+    for m in campaign.maneuvers:
+        a, b, V = np.degrees(m.truth["alpha"]), np.degrees(np.abs(m.truth["beta"])), m.truth["V"]
+        say(f"{m.name:28s} {m.log.n:7d} {a.min():6.1f}..{a.max():5.1f} {b.max():10.1f} {V.min():5.1f}..{V.max():5.1f}")
+    say("")
+    say(campaign.sample_counts().format())
+    out = Path(args.out)
+    say(f"\nwrote {out / 'aircraft.json'}, {len(written['logs'])} logs in {out / 'logs'}, truth in {out / 'truth'}")
+    return 0
+
+
+class _UsageError(ValueError):
+    pass
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``ebm`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except _UsageError as e:
+        parser.exit(2, f"ebm {args.command}: error: {e}\n")
+    except KeyboardInterrupt:
+        print("ebm: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, OSError, RuntimeError, KeyError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        print(f"ebm {args.command}: error: {msg}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

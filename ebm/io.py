@@ -1,0 +1,473 @@
+"""Files: Maneuver log v1 (CSV), Aircraft file v1 (JSON) and CSV tables.
+
+Maneuver log v1 (DESIGN.md): UTF-8, comma-separated, one header row, one row
+per sample, time strictly increasing.  Lines before the header starting with
+``#`` are metadata ``# key: value``; other ``#`` lines are comments.  A column
+is a canonical name optionally followed by a unit in brackets
+(``alpha_r [deg]``); with no unit its SI unit holds.  Extra channels are kept.
+
+Refusals name the file, the line and the column.  Two decisions the contract
+leaves open:
+
+* An **empty cell** is a missing sample (NaN inside): allowed in measurement
+  channels and extra channels, refused in ``t`` and the controls.  The tokens
+  ``nan`` / ``inf`` are refused in canonical channels: they come from a faulty
+  conversion, not from a sensor.
+* A leading UTF-8 byte-order mark is accepted and dropped.
+"""
+from __future__ import annotations
+
+import csv
+import difflib
+import io as _io
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from .aircraft import Aircraft, AircraftError, aircraft_from_dict, aircraft_to_dict
+from .builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
+from .maneuver import REQUIRED_CHANNELS, Maneuver, channel_quantity, is_control, is_vane
+from .units import SI_UNIT, UnitError, lookup
+
+__all__ = [
+    "LogError",
+    "read_maneuver_log",
+    "parse_maneuver_log",
+    "write_maneuver_log",
+    "format_maneuver_log",
+    "load_aircraft",
+    "resolve_aircraft",
+    "write_aircraft",
+    "write_json",
+    "write_table",
+    "write_campaign",
+    "OutputExistsError",
+]
+
+_HEADER_RE = re.compile(r"^\s*([^\[\]]*?)\s*(?:\[\s*([^\[\]]*?)\s*\])?\s*$")
+_META_RE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:\s?(.*)$")
+#: Angle channels whose values cannot exceed pi in magnitude (so a larger value in rad is degrees).
+_BOUNDED_ANGLE = ("phi", "theta")
+
+
+class LogError(ValueError):
+    """A Maneuver log that cannot be read; the message names file, line and column.
+
+    Attributes ``file``, ``line`` (1-based, or None) and ``column`` (or None)
+    give the same for programs.
+    """
+
+    def __init__(self, file: str, message: str, line: int | None = None, column: str | None = None):
+        self.file, self.line, self.column = file, line, column
+        where = file
+        if line is not None:
+            where += f", line {line}"
+        if column is not None:
+            where += f", column '{column}'"
+        super().__init__(f"{where}: {message}")
+
+
+# ---------------------------------------------------------------------------
+# Maneuver log v1: reading
+
+
+def read_maneuver_log(path: str | os.PathLike) -> Maneuver:
+    """Read and validate a Maneuver log v1 CSV file (see :func:`parse_maneuver_log`)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise LogError(str(path), f"cannot be read: {e.strerror or e}") from None
+    return parse_maneuver_log(data, source=str(path), default_name=path.stem)
+
+
+def _decode(data: bytes, source: str) -> str:
+    if not data.strip():
+        raise LogError(source, "the file is empty; a Maneuver log needs a header row and samples")
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise LogError(source, f"holds binary data (a NUL byte at offset {nul}); a Maneuver log is CSV text")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise LogError(
+            source, f"is not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); save the log as UTF-8 CSV"
+        ) from None
+    return text[1:] if text.startswith("\ufeff") else text
+
+
+def _suggest(name: str, candidates: Iterable[str]) -> str:
+    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: str | None = None) -> Maneuver:
+    """Parse and validate Maneuver log v1 text into a :class:`~ebm.maneuver.Maneuver` (SI).
+
+    Raises
+    ------
+    LogError
+        Empty, binary or non-UTF-8 input, not comma-separated, a malformed header,
+        an unknown unit or a unit of the wrong quantity, a missing required channel,
+        a cell that is not a number, NaN/inf or an empty cell where a value is
+        required, time not strictly increasing, fewer than two samples, or an
+        angle declared in rad that holds degrees.
+    """
+    text = _decode(data.encode("utf-8") if isinstance(data, str) else data, source)
+    lines = text.splitlines()
+    metadata: dict[str, str] = {}
+    comments: list[str] = []
+    header_at = None
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            m = _META_RE.match(stripped)
+            if m:
+                key = m.group(1)
+                if key in metadata:
+                    raise LogError(source, f"metadata key '{key}' appears twice", line=i + 1)
+                metadata[key] = m.group(2).strip()
+            else:
+                comments.append(stripped)
+            continue
+        header_at = i
+        break
+    if header_at is None:
+        raise LogError(source, "has no header row (only comments or metadata)")
+
+    rows = list(csv.reader(_io.StringIO("\n".join(lines[header_at:]))))
+    header = rows[0]
+    header_line = header_at + 1
+    if len(header) == 1:
+        for delim, word in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if delim in header[0]:
+                raise LogError(
+                    source, f"the header is one column; the file seems separated by {word}, a Maneuver log is comma-separated",
+                    line=header_line,
+                )
+        raise LogError(source, f"the header has only one column ('{header[0][:40]}'); a Maneuver log needs t and the sensor channels", line=header_line)
+
+    names: list[str] = []
+    unit_names: list[str | None] = []
+    for cell in header:
+        m = _HEADER_RE.match(cell)
+        if not m or not m.group(1):
+            raise LogError(source, f"cannot read the column name '{cell}' (expected 'name' or 'name [unit]')", line=header_line)
+        name, unit = m.group(1), m.group(2)
+        if name in names:
+            raise LogError(source, "the column name appears twice", line=header_line, column=name)
+        names.append(name)
+        unit_names.append(unit if unit else None)
+
+    extras = [n for n in names if channel_quantity(n) is None]
+    missing = [c + _suggest(c, extras) for c in REQUIRED_CHANNELS if c not in names]
+    for kind, what in (("alpha", "an angle-of-attack vane"), ("beta", "a sideslip vane")):
+        if not any(n.startswith(kind + "_") and is_vane(n) for n in names):
+            close = [n for n in extras if n.lower().startswith(kind)]
+            hint = f" (rename '{close[0]}' to the vane's name in the aircraft file, e.g. '{kind}_r')" if close else ""
+            missing.append(f"{kind}_<id> ({what}){hint}")
+    if missing:
+        raise LogError(
+            source, f"missing required channel{'s' if len(missing) > 1 else ''}: {', '.join(missing)}", line=header_line
+        )
+
+    # units
+    factors: list[float] = []
+    si_units: list[str] = []
+    for name, unit in zip(names, unit_names):
+        quantity = channel_quantity(name)
+        try:
+            if quantity is None:
+                if unit is None:
+                    factors.append(1.0)
+                    si_units.append("")
+                else:
+                    u = lookup(unit)
+                    factors.append(u.factor)
+                    si_units.append(SI_UNIT[u.quantity])
+            else:
+                factors.append(1.0 if unit is None else lookup(unit, quantity).factor)
+                si_units.append(SI_UNIT[quantity])
+        except UnitError as e:
+            raise LogError(source, str(e), line=header_line, column=name) from None
+
+    body = rows[1:]
+    data_lines: list[int] = []
+    cells: list[list[str]] = []
+    line_no = header_line
+    # csv rows map one-to-one to physical lines here (no quoted newlines are produced by the
+    # writer); a quoted newline would only shift reported line numbers, never the values.
+    for row in body:
+        line_no += 1
+        if not row or all(not c.strip() for c in row):
+            continue
+        if row[0].lstrip().startswith("#"):
+            raise LogError(source, "'#' lines are allowed only before the header", line=line_no)
+        if len(row) != len(names):
+            raise LogError(source, f"{len(row)} fields, the header has {len(names)}", line=line_no)
+        cells.append(row)
+        data_lines.append(line_no)
+    if len(cells) < 2:
+        raise LogError(source, f"has {len(cells)} data row{'s' if len(cells) != 1 else ''}; a maneuver needs at least 2 samples")
+
+    columns: dict[str, np.ndarray] = {}
+    text_cols: dict[str, tuple[str, ...]] = {}
+    for j, name in enumerate(names):
+        canonical = channel_quantity(name) is not None
+        values = np.empty(len(cells))
+        numeric = True
+        for i, row in enumerate(cells):
+            s = row[j].strip()
+            if not s:
+                if name == "t" or is_control(name):
+                    raise LogError(source, "empty cell; a value is required here", line=data_lines[i], column=name)
+                values[i] = math.nan
+                continue
+            try:
+                v = float(s)
+            except ValueError:
+                if canonical:
+                    raise LogError(source, f"'{s[:40]}' is not a number", line=data_lines[i], column=name) from None
+                numeric = False
+                break
+            if canonical and not math.isfinite(v):
+                raise LogError(source, f"'{s}' is not a finite number", line=data_lines[i], column=name)
+            values[i] = v
+        if numeric:
+            columns[name] = values * factors[j]
+        else:
+            text_cols[name] = tuple(row[j] for row in cells)
+
+    t = columns.pop("t")
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        k = bad[0] + 1
+        how = "repeats" if dt[bad[0]] == 0 else "is earlier than"
+        raise LogError(
+            source, f"t = {t[k]:.6g} s {how} the previous sample's {t[k - 1]:.6g} s; time must strictly increase",
+            line=data_lines[k], column="t",
+        )
+    for name in columns:
+        if (is_vane(name) or is_control(name) or name in _BOUNDED_ANGLE) and unit_names[names.index(name)] in (None, "rad"):
+            a = columns[name]
+            big = np.flatnonzero(np.abs(a) > math.pi)
+            if big.size:
+                i = big[0]
+                raise LogError(
+                    source,
+                    f"holds {a[i]:.6g} rad, more than pi in magnitude: it looks like degrees; write '{name} [deg]' in the header",
+                    line=data_lines[i], column=name,
+                )
+    return Maneuver(
+        name=metadata.get("maneuver") or default_name or Path(source).stem,
+        t=t,
+        channels=columns,
+        units={n: si_units[names.index(n)] for n in columns},
+        metadata=metadata,
+        comments=tuple(comments),
+        text=text_cols,
+        source=source,
+        column_order=tuple(n for n in names if n != "t"),
+    )
+
+
+# ---------------------------------------------------------------------------
+# Maneuver log v1 and CSV tables: writing
+
+
+def _fmt(v: float) -> str:
+    return "" if math.isnan(v) else repr(float(v))
+
+
+def write_table(
+    path: str | os.PathLike,
+    columns: Mapping[str, np.ndarray],
+    units: Mapping[str, str] | None = None,
+    metadata: Mapping[str, str] | None = None,
+    comments: Iterable[str] = (),
+    text: Mapping[str, Iterable[str]] | None = None,
+) -> Path:
+    """Write time-first columns as CSV in the Maneuver-log style (``name [unit]`` header, ``#`` metadata).
+
+    Numbers are written with ``repr`` (shortest exact round trip); NaN as an
+    empty cell.  ``text`` columns are written verbatim after the numeric ones.
+    Returns the path written.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(format_table(columns, units, metadata, comments, text), encoding="utf-8")
+    return path
+
+
+def format_table(columns, units=None, metadata=None, comments=(), text=None) -> str:
+    """The CSV text :func:`write_table` writes."""
+    units = units or {}
+    text = {k: list(v) for k, v in (text or {}).items()}
+    buf = _io.StringIO()
+    for k, v in (metadata or {}).items():
+        if not re.match(r"^[A-Za-z_][A-Za-z0-9_.\-]*$", k) or "\n" in str(v):
+            raise ValueError(f"metadata key {k!r} or its value cannot be written as '# key: value'")
+        buf.write(f"# {k}: {v}\n")
+    for c in comments:
+        buf.write(c if c.startswith("#") else f"# {c}")
+        buf.write("\n")
+    names = list(columns) + list(text)
+    arrays = [np.asarray(columns[n], dtype=float) for n in columns]
+    n = len(arrays[0]) if arrays else len(next(iter(text.values()), []))
+    for name, a in zip(columns, arrays):
+        if a.shape != (n,):
+            raise ValueError(f"column '{name}' has shape {a.shape}, expected ({n},)")
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow([f"{c} [{units[c]}]" if units.get(c) else c for c in names])
+    for i in range(n):
+        writer.writerow([_fmt(a[i]) for a in arrays] + [text[c][i] for c in text])
+    return buf.getvalue()
+
+
+def format_maneuver_log(m: Maneuver) -> str:
+    """The Maneuver log v1 text of ``m`` (SI units in brackets, metadata, comments, extras kept)."""
+    numeric = [c for c in m.column_order if c in m.channels]
+    columns = {"t": m.t, **{c: m.channels[c] for c in numeric}}
+    units = {"t": "s", **{c: m.units[c] for c in numeric}}
+    metadata = dict(m.metadata)
+    metadata.setdefault("maneuver", m.name)
+    return format_table(columns, units, metadata, m.comments, {c: m.text[c] for c in m.column_order if c in m.text})
+
+
+def write_maneuver_log(path: str | os.PathLike, m: Maneuver) -> Path:
+    """Write ``m`` as a Maneuver log v1 CSV file; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(format_maneuver_log(m), encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------
+# Aircraft file v1 and JSON
+
+
+def load_aircraft(path: str | os.PathLike) -> Aircraft:
+    """Read and validate an Aircraft file v1 (JSON).
+
+    Raises
+    ------
+    AircraftError
+        Unreadable file, not UTF-8, invalid JSON (with line and column), or any
+        validation failure of :func:`~ebm.aircraft.aircraft_from_dict`.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise AircraftError(f"{path}: cannot be read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise AircraftError(f"{path}: is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})") from None
+    if not text.strip():
+        raise AircraftError(f"{path}: the file is empty; an Aircraft file is a JSON object")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise AircraftError(f"{path}: line {e.lineno}, column {e.colno}: not valid JSON: {e.msg}") from None
+    return aircraft_from_dict(d, source=str(path))
+
+
+def resolve_aircraft(name_or_path: str) -> Aircraft:
+    """A built-in aircraft by name (``schweizer-2-32``, ``navion``) or an Aircraft file by path."""
+    if name_or_path in BUILTIN_AIRCRAFT:
+        return builtin_aircraft(name_or_path)
+    path = Path(name_or_path)
+    if not path.exists():
+        raise AircraftError(
+            f"{name_or_path}: no such file and not a built-in aircraft (built-in: {', '.join(BUILTIN_AIRCRAFT)})"
+        )
+    return load_aircraft(path)
+
+
+def write_json(path: str | os.PathLike, obj) -> Path:
+    """Write ``obj`` as indented UTF-8 JSON (numpy scalars and arrays converted); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    return path
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Mapping):
+        return dict(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"cannot write {type(o).__name__} as JSON")
+
+
+def write_aircraft(path: str | os.PathLike, aircraft: Aircraft) -> Path:
+    """Write ``aircraft`` as an Aircraft file v1; returns the path."""
+    return write_json(path, aircraft_to_dict(aircraft))
+
+
+# ---------------------------------------------------------------------------
+# simulated campaigns
+
+
+class OutputExistsError(FileExistsError):
+    """The output folder already holds results; nothing is overwritten without ``force``."""
+
+
+def write_campaign(out_dir: str | os.PathLike, campaign, force: bool = False) -> dict[str, list[Path]]:
+    """Write a simulated campaign: ``aircraft.json``, ``logs/*.csv``, ``truth/*.csv``, ``truth/campaign.json``.
+
+    ``logs/`` holds Maneuver log v1 files (what a user would upload);
+    ``truth/<maneuver>.csv`` the true states, coefficients and flight condition
+    at the sample times (units in the header); ``truth/campaign.json`` the seed,
+    the concealed effects, the truth model's parameters, per-maneuver
+    calibration constants, noise levels and the Table-1 sample counts.
+
+    Raises
+    ------
+    OutputExistsError
+        ``out_dir`` already holds an ``aircraft.json``, ``logs`` or ``truth`` and ``force`` is false.
+    """
+    out = Path(out_dir)
+    existing = [p for p in (out / "aircraft.json", out / "logs", out / "truth") if p.exists()]
+    if existing and not force:
+        raise OutputExistsError(
+            f"{out}: already holds {', '.join(p.name for p in existing)}; choose another --out or pass --force to replace them"
+        )
+    if force:
+        for sub in ("logs", "truth"):
+            d = out / sub
+            if d.is_dir():
+                for f in d.glob("*"):
+                    if f.is_file() and f.suffix in (".csv", ".json"):
+                        f.unlink()
+    written: dict[str, list[Path]] = {"aircraft": [], "logs": [], "truth": []}
+    written["aircraft"].append(write_aircraft(out / "aircraft.json", campaign.aircraft))
+    for m in campaign.maneuvers:
+        written["logs"].append(write_maneuver_log(out / "logs" / f"{m.name}.csv", m.log))
+        written["truth"].append(
+            write_table(
+                out / "truth" / f"{m.name}.csv",
+                dict(m.truth),
+                dict(m.truth_units),
+                metadata={"maneuver": m.name, "content": "true states and coefficients at the log's sample times"},
+            )
+        )
+    summary = campaign.describe()
+    summary["sample_counts"] = campaign.sample_counts().as_dict()
+    if campaign.true_aircraft != campaign.aircraft:
+        summary["true_aircraft"] = aircraft_to_dict(campaign.true_aircraft)
+    written["truth"].append(write_json(out / "truth" / "campaign.json", summary))
+    return written
