@@ -10,7 +10,7 @@ The paper's state vector (ERRATA.md, "State vector") is, 0-based here::
     <vane>_scale <vane>_bias per air-data vane, Eqs. (14), (16)  S.VANE_CAL
 
 With the paper's three vanes (``alpha_r``, ``alpha_l``, ``beta_r``) this is the
-38-state vector; a log with other vanes gets ``29 + 2 * n_vanes`` states.
+38-state vector; a log with other vanes gets ``32 + 2 * n_vanes`` states.
 Augmented models append named states with :meth:`StateLayout.extend`.
 
 Write ``x[..., S.QUAT]``, never ``x[6:10]``.

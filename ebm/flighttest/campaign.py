@@ -27,7 +27,7 @@ from .maneuvers import ManeuverProgram, campaign_programs
 from .sensors import Sensed, SensorModel, draw_calibration, sense
 from .simulator import SimConfig, SimHistory, Trim, TruthModel, simulate
 
-__all__ = ["Campaign", "SimulatedManeuver", "simulate_campaign", "truth_table", "DEFAULT_MANEUVERS", "CAMPAIGN_ALTITUDE"]
+__all__ = ["Campaign", "SimulatedManeuver", "simulate_campaign", "truth_table", "truth_columns", "DEFAULT_MANEUVERS", "CAMPAIGN_ALTITUDE"]
 
 #: The paper's 15 maneuvers and the all-attitude loop.
 DEFAULT_MANEUVERS = 16
@@ -108,7 +108,13 @@ class Campaign:
 
 
 def truth_table(hist: SimHistory, sensed: Sensed, file_aircraft: Aircraft, calibration: Mapping[str, float]) -> tuple[dict, dict]:
-    """Truth columns at the sample times and their units.
+    """Truth columns at the sample times and their units (see :func:`truth_columns`)."""
+    cols, units = truth_columns(hist, file_aircraft, calibration)
+    return {k: v[sensed.sample_index] for k, v in cols.items()}, units
+
+
+def truth_columns(hist: SimHistory, file_aircraft: Aircraft, calibration: Mapping[str, float]) -> tuple[dict, dict]:
+    """Truth columns at the simulation rate and their units.
 
     Besides the flight condition and the true coefficients, it holds every
     estimation state by name.  X, Y, Z are the true specific non-gravitational
@@ -121,7 +127,6 @@ def truth_table(hist: SimHistory, sensed: Sensed, file_aircraft: Aircraft, calib
     X = hist.X
     a = hist.aux
     t = hist.t
-    idx = sensed.sample_index
     c = inertia_constants(file_aircraft.inertia, file_aircraft.engine_angular_momentum)
     p, q, r = X[:, L.RATES].T
     omega = X[:, L.RATES]
@@ -180,7 +185,7 @@ def truth_table(hist: SimHistory, sensed: Sensed, file_aircraft: Aircraft, calib
         add(ctl, X[:, L.control_index(ctl)], "rad")
     for k, n in enumerate(L.names[L.EXTRA]):
         add(n, X[:, L.EXTRA][:, k], "-")
-    return {k: v[idx] for k, v in cols.items()}, units
+    return cols, units
 
 
 def simulate_campaign(
@@ -194,6 +199,8 @@ def simulate_campaign(
     keep_history: bool = False,
     programs: Sequence[ManeuverProgram] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    maneuver_seconds: float = 25.0,
+    trim_seconds: float = 3.0,
 ) -> Campaign:
     """Simulate and log a campaign (default: the Schweizer 2-32, the paper's 15 maneuvers and a loop).
 
@@ -207,6 +214,7 @@ def simulate_campaign(
     keep_history : keep the simulation-rate truth of each maneuver.
     programs : fly these instead of the default campaign.
     progress : called with (step, total steps) during the integration.
+    maneuver_seconds, trim_seconds : length of each maneuver after its trim segment, and of the trim segment [s].
     """
     if n_maneuvers < 1:
         raise ValueError(f"n_maneuvers = {n_maneuvers}: need at least 1")
@@ -215,7 +223,7 @@ def simulate_campaign(
     model = TruthModel(aircraft, aero, effects, sim)
     Vs = model.stall_speed(CAMPAIGN_ALTITUDE)
     if programs is None:
-        programs = campaign_programs(n_maneuvers, seed, Vs, aircraft.controls)
+        programs = campaign_programs(n_maneuvers, seed, Vs, aircraft.controls, trim_seconds, maneuver_seconds)
     histories = simulate(model, programs, progress)
     out = []
     for i, (prog, hist) in enumerate(zip(programs, histories)):

@@ -62,7 +62,7 @@ class SimConfig:
         Deflection limits per control [rad]; controls not listed: +-30 deg.
     """
 
-    rate_hz: float = 200.0
+    rate_hz: float = 100.0
     actuator_tau: float = 0.08
     control_limits: Mapping[str, tuple[float, float]] = field(default_factory=lambda: DEFAULT_CONTROL_LIMITS)
 
@@ -128,96 +128,115 @@ class TruthModel:
         """The flight condition of states ``X`` (B, n)."""
         L = self.layout
         ac = self.aircraft
-        u, v, w = X[:, L.VEL].T
+        Xt = X.T
+        u, v, w = Xt[L.VEL]
+        p, q, r = Xt[L.RATES]
         V = np.sqrt(u * u + v * v + w * w)
-        rho = density(-X[:, L.IDOWN], check=False)
-        p, q, r = X[:, L.RATES].T
+        rho = density(-Xt[L.IDOWN], check=False)
+        half_V = 0.5 / V
         return AeroContext(
             t=t, alpha=np.arctan2(w, u), beta=np.arcsin(np.clip(v / V, -1.0, 1.0)), V=V, rho=rho,
-            qbar=0.5 * rho * V * V, p_hat=p * ac.span / (2.0 * V), q_hat=q * ac.chord / (2.0 * V),
-            r_hat=r * ac.span / (2.0 * V),
-            controls={c: X[:, L.control_index(c)] for c in ac.controls}, alpha_dot=None, aircraft=ac, aero=self.aero,
+            qbar=0.5 * rho * V * V, p_hat=p * ac.span * half_V, q_hat=q * ac.chord * half_V,
+            r_hat=r * ac.span * half_V,
+            controls={c: Xt[L.control_index(c)] for c in ac.controls}, alpha_dot=None, aircraft=ac, aero=self.aero,
         )
 
     def derivative(self, t: float, X: np.ndarray, cmd: np.ndarray, aux: bool = False):
-        """State derivative (B, n) for actuator commands ``cmd`` (B, n_controls); with ``aux`` also a dict of outputs."""
+        """State derivative (B, n) for actuator commands ``cmd`` (B, n_controls); with ``aux`` also a dict of outputs.
+
+        Written component by component on the rows of ``X.T``: this is the
+        simulator's inner loop, and per-call overhead dominates for small batches.
+        """
         L = self.layout
         ac = self.aircraft
         aero = self.aero
         ctx = self.context(t, X)
+        Xt = X.T
         states = [X[:, s] for s in self._effect_slices]
         x_sep = None
         for e, st in zip(self.effects, states):
             s = e.separation(ctx, st)
             if s is not None:
                 x_sep = s
-        zero = np.zeros_like(ctx.V)
         ctrl = ctx.controls
-        co = aero.coefficients(
-            ctx.alpha, ctx.beta, ctx.p_hat, ctx.q_hat, ctx.r_hat, zero,
-            ctrl["de"], ctrl["da"], ctrl["dr"], x=x_sep,
-        )
+        co = aero.coefficients(ctx.alpha, ctx.beta, ctx.p_hat, ctx.q_hat, ctx.r_hat, 0.0,
+                               ctrl["de"], ctrl["da"], ctrl["dr"], x=x_sep)
         CL, CD, CC, Cl, Cm, Cn = co.CL, co.CD, co.CC, co.Cl, co.Cm, co.Cn
-        F_extra = np.zeros((X.shape[0], 3))
-        M_extra = np.zeros((X.shape[0], 3))
+        Fx_e = Fy_e = Fz_e = Mx_e = My_e = Mz_e = 0.0
         for e, st in zip(self.effects, states):
             inc = e.aero_increment(ctx, st)
-            CL = CL + inc.get("CL", 0.0)
-            CD = CD + inc.get("CD", 0.0)
-            CC = CC + inc.get("CC", 0.0)
-            Cl = Cl + inc.get("Cl", 0.0)
-            Cm = Cm + inc.get("Cm", 0.0)
-            Cn = Cn + inc.get("Cn", 0.0)
+            if inc:
+                CL = CL + inc.get("CL", 0.0)
+                CD = CD + inc.get("CD", 0.0)
+                CC = CC + inc.get("CC", 0.0)
+                Cl = Cl + inc.get("Cl", 0.0)
+                Cm = Cm + inc.get("Cm", 0.0)
+                Cn = Cn + inc.get("Cn", 0.0)
             fm = e.body_force_moment(ctx, st)
             if fm is not None:
-                F_extra = F_extra + fm[0]
-                M_extra = M_extra + fm[1]
+                Fx_e, Fy_e, Fz_e = Fx_e + fm[0][:, 0], Fy_e + fm[0][:, 1], Fz_e + fm[0][:, 2]
+                Mx_e, My_e, Mz_e = Mx_e + fm[1][:, 0], My_e + fm[1][:, 1], Mz_e + fm[1][:, 2]
         CX, CY, CZ = wind_to_body(CL, CD, CC, ctx.alpha, ctx.beta)
         qS = ctx.qbar * ac.wing_area
-        F_aero = qS[:, None] * np.stack([CX, CY, CZ], axis=-1)
-        f_cg = (F_aero + F_extra) / ac.mass  # specific non-gravitational force [m/s^2]
-        vel = X[:, L.VEL]
-        omega = X[:, L.RATES]
-        quat = X[:, L.QUAT]
-        q0, q1, q2, q3 = quat.T
-        g_b = self.g * np.stack(
-            [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], axis=-1
-        )
-        vdot = f_cg + g_b - _cross(omega, vel)
-        u, w = vel[:, 0], vel[:, 2]
-        alpha_dot = (u * vdot[:, 2] - w * vdot[:, 0]) / (u * u + w * w)
+        Fx, Fy, Fz = qS * CX, qS * CY, qS * CZ  # aerodynamic force [N]
+        m = ac.mass
+        fx, fy, fz = (Fx + Fx_e) / m, (Fy + Fy_e) / m, (Fz + Fz_e) / m  # specific non-gravitational force
+        u, v, w = Xt[L.VEL]
+        p, q, r = Xt[L.RATES]
+        q0, q1, q2, q3 = Xt[L.QUAT]
+        g = self.g
+        c13 = 2 * (q1 * q3 - q0 * q2)
+        c23 = 2 * (q2 * q3 + q0 * q1)
+        c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+        # v_dot = f + C_bn g_n - omega x v
+        udot = fx + g * c13 - (q * w - r * v)
+        vdot = fy + g * c23 - (r * u - p * w)
+        wdot = fz + g * c33 - (p * v - q * u)
+        alpha_dot = (u * wdot - w * udot) / (u * u + w * w)
         ctx.alpha_dot = alpha_dot
         Cm = Cm + aero.Cm_alphadot * alpha_dot * ac.chord / (2.0 * ctx.V)
-        M_ref = qS[:, None] * np.stack([ac.span * Cl, ac.chord * Cm, ac.span * Cn], axis=-1)
-        M_cg = M_ref + _cross(self._r_ref[None, :], F_aero) + M_extra
-        h_total = omega @ self._I.T + self._H
-        omega_dot = (M_cg - _cross(omega, h_total)) @ self._I_solve.T
-        p, q, r = omega.T
-        quat_dot = 0.5 * np.stack(
-            [-p * q1 - q * q2 - r * q3, p * q0 + r * q2 - q * q3, q * q0 - r * q1 + p * q3, r * q0 + q * q1 - p * q2],
-            axis=-1,
+        # moment about the centre of mass: aerodynamic moment about the reference + r_ref x F + effects
+        rx, ry, rz = self._r_ref
+        Mx = qS * ac.span * Cl + (ry * Fz - rz * Fy) + Mx_e
+        My = qS * ac.chord * Cm + (rz * Fx - rx * Fz) + My_e
+        Mz = qS * ac.span * Cn + (rx * Fy - ry * Fx) + Mz_e
+        # omega_dot = I^-1 (M - omega x (I omega + H))
+        I, Ii, H = self._I, self._I_solve, self._H
+        hx = I[0, 0] * p + I[0, 2] * r + H[0]
+        hy = I[1, 1] * q + H[1]
+        hz = I[2, 0] * p + I[2, 2] * r + H[2]
+        ex = Mx - (q * hz - r * hy)
+        ey = My - (r * hx - p * hz)
+        ez = Mz - (p * hy - q * hx)
+        out = np.empty((L.n, X.shape[0]))
+        out[L.VEL] = udot, vdot, wdot
+        out[L.RATES] = (Ii[0, 0] * ex + Ii[0, 1] * ey + Ii[0, 2] * ez,
+                        Ii[1, 0] * ex + Ii[1, 1] * ey + Ii[1, 2] * ez,
+                        Ii[2, 0] * ex + Ii[2, 1] * ey + Ii[2, 2] * ez)
+        out[L.QUAT] = (0.5 * (-p * q1 - q * q2 - r * q3), 0.5 * (p * q0 + r * q2 - q * q3),
+                       0.5 * (q * q0 - r * q1 + p * q3), 0.5 * (r * q0 + q * q1 - p * q2))
+        # NED velocity C_bn^T v
+        out[L.POS] = (
+            (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * u + 2 * (q1 * q2 - q0 * q3) * v + 2 * (q1 * q3 + q0 * q2) * w,
+            2 * (q1 * q2 + q0 * q3) * u + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * v + 2 * (q2 * q3 - q0 * q1) * w,
+            c13 * u + c23 * v + c33 * w,
         )
-        pos_dot = _rotate_to_ned(q0, q1, q2, q3, vel)
-        act_dot = (cmd - X[:, L.ACT]) / self.config.actuator_tau
-        Xdot = np.empty_like(X)
-        Xdot[:, L.VEL] = vdot
-        Xdot[:, L.RATES] = omega_dot
-        Xdot[:, L.QUAT] = quat_dot
-        Xdot[:, L.POS] = pos_dot
-        Xdot[:, L.ACT] = act_dot
+        out[L.ACT] = (cmd.T - Xt[L.ACT]) / self.config.actuator_tau
         for e, st, sl in zip(self.effects, states, self._effect_slices):
             if sl.stop > sl.start:
-                Xdot[:, sl] = e.state_derivative(ctx, st)
+                out[sl] = e.state_derivative(ctx, st).T
+        Xdot = out.T
         if not aux:
             return Xdot
-        out = {
+        extra = {
             "alpha": ctx.alpha, "beta": ctx.beta, "V": ctx.V, "rho": ctx.rho, "qbar": ctx.qbar,
             "p_hat": ctx.p_hat, "q_hat": ctx.q_hat, "r_hat": ctx.r_hat, "alpha_dot": alpha_dot,
             "CL": CL, "CD": CD, "CC": CC, "CX": CX, "CY": CY, "CZ": CZ, "Cl": Cl, "Cm": Cm, "Cn": Cn,
             "x_sep": co.x if x_sep is None else np.clip(x_sep, 0.0, 1.0),
-            "f_cg": f_cg, "omega_dot": omega_dot, "moment_cg": M_cg,
+            "f_cg": np.stack([fx, fy, fz], axis=-1), "omega_dot": Xdot[:, L.RATES].copy(),
+            "moment_cg": np.stack([Mx, My, Mz], axis=-1),
         }
-        return Xdot, out
+        return Xdot, extra
 
     # ------------------------------------------------------------------
     def initial_effect_states(self, X: np.ndarray) -> np.ndarray:
@@ -382,23 +401,3 @@ def simulate(model: TruthModel, programs, progress=None) -> list[SimHistory]:
             cmd=cmdh[:n, i].copy(), trim=trims[i], layout=L,
         ))
     return out
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (B, 3) arrays (np.cross is several times slower on small batches)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _rotate_to_ned(q0, q1, q2, q3, v: np.ndarray) -> np.ndarray:
-    """``C_bn^T v`` for body vectors ``v`` (B, 3): the NED components (frames.py convention)."""
-    x, y, z = v[:, 0], v[:, 1], v[:, 2]
-    return np.stack(
-        [
-            (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * x + 2 * (q1 * q2 - q0 * q3) * y + 2 * (q1 * q3 + q0 * q2) * z,
-            2 * (q1 * q2 + q0 * q3) * x + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * y + 2 * (q2 * q3 - q0 * q1) * z,
-            2 * (q1 * q3 - q0 * q2) * x + 2 * (q2 * q3 + q0 * q1) * y + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * z,
-        ],
-        axis=-1,
-    )

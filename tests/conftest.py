@@ -1,0 +1,10 @@
+"""Shared fixtures: the default synthetic campaign is simulated once per test session."""
+import pytest
+
+
+@pytest.fixture(scope="session")
+def default_campaign():
+    """The default Schweizer 2-32 campaign (16 maneuvers, seed 0) with simulation-rate histories."""
+    from ebm.flighttest import simulate_campaign
+
+    return simulate_campaign(seed=0, keep_history=True)
