@@ -27,7 +27,7 @@ $(VENV)/.installed-test: pyproject.toml $(VENV)/.python-ok
 	@touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(VENV)/bin/ebm simulate --out $(DEMO_OUT)
+	$(VENV)/bin/ebm simulate --out $(DEMO_OUT) --force
 
 test: $(VENV)/.installed-test
 	$(PY) -m pytest

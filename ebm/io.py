@@ -31,8 +31,8 @@ import numpy as np
 
 from .aircraft import Aircraft, AircraftError, aircraft_from_dict, aircraft_to_dict
 from .builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
-from .maneuver import REQUIRED_CHANNELS, Maneuver, channel_quantity, is_control, is_vane
-from .units import SI_UNIT, UnitError, lookup
+from .maneuver import BASE_CONTROLS, REQUIRED_CHANNELS, Maneuver, channel_quantity, is_vane
+from .units import SI_UNIT, UNITS, UnitError, lookup
 
 __all__ = [
     "LogError",
@@ -76,14 +76,14 @@ class LogError(ValueError):
 # Maneuver log v1: reading
 
 
-def read_maneuver_log(path: str | os.PathLike) -> Maneuver:
+def read_maneuver_log(path: str | os.PathLike, controls: Iterable[str] = BASE_CONTROLS) -> Maneuver:
     """Read and validate a Maneuver log v1 CSV file (see :func:`parse_maneuver_log`)."""
     path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as e:
         raise LogError(str(path), f"cannot be read: {e.strerror or e}") from None
-    return parse_maneuver_log(data, source=str(path), default_name=path.stem)
+    return parse_maneuver_log(data, source=str(path), default_name=path.stem, controls=controls)
 
 
 def _decode(data: bytes, source: str) -> str:
@@ -102,12 +102,21 @@ def _decode(data: bytes, source: str) -> str:
 
 
 def _suggest(name: str, candidates: Iterable[str]) -> str:
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    """' (did you mean X?)' for the candidate closest to ``name`` ignoring case, or ''."""
+    by_lower = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(name.lower(), list(by_lower), n=1, cutoff=0.6)
+    return f" (did you mean '{by_lower[close[0]]}'?)" if close else ""
 
 
-def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: str | None = None) -> Maneuver:
+def parse_maneuver_log(
+    data: bytes | str, source: str = "<log>", default_name: str | None = None, controls: Iterable[str] = BASE_CONTROLS
+) -> Maneuver:
     """Parse and validate Maneuver log v1 text into a :class:`~ebm.maneuver.Maneuver` (SI).
+
+    ``controls`` are the control channels of the aircraft (its file's
+    ``controls``; de, da, dr by default); other ``d<name>`` columns are extra
+    channels.  Extra channels keep a unit the table does not know as written,
+    unconverted; canonical channels must use a known unit of their quantity.
 
     Raises
     ------
@@ -118,8 +127,10 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
         required, time not strictly increasing, fewer than two samples, or an
         angle declared in rad that holds degrees.
     """
+    controls = tuple(dict.fromkeys((*BASE_CONTROLS, *controls)))
     text = _decode(data.encode("utf-8") if isinstance(data, str) else data, source)
-    lines = text.splitlines()
+    # split on line breaks only (str.splitlines would also split on \x0c, \x85, \u2028 inside text cells)
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     metadata: dict[str, str] = {}
     comments: list[str] = []
     header_at = None
@@ -166,7 +177,7 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
         names.append(name)
         unit_names.append(unit if unit else None)
 
-    extras = [n for n in names if channel_quantity(n) is None]
+    extras = [n for n in names if channel_quantity(n, controls) is None]
     missing = [c + _suggest(c, extras) for c in REQUIRED_CHANNELS if c not in names]
     for kind, what in (("alpha", "an angle-of-attack vane"), ("beta", "a sideslip vane")):
         if not any(n.startswith(kind + "_") and is_vane(n) for n in names):
@@ -182,16 +193,12 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
     factors: list[float] = []
     si_units: list[str] = []
     for name, unit in zip(names, unit_names):
-        quantity = channel_quantity(name)
+        quantity = channel_quantity(name, controls)
         try:
             if quantity is None:
-                if unit is None:
-                    factors.append(1.0)
-                    si_units.append("")
-                else:
-                    u = lookup(unit)
-                    factors.append(u.factor)
-                    si_units.append(SI_UNIT[u.quantity])
+                known = None if unit is None else UNITS.get(unit)
+                factors.append(1.0 if known is None else known.factor)
+                si_units.append((unit or "") if known is None else SI_UNIT[known.quantity])
             else:
                 factors.append(1.0 if unit is None else lookup(unit, quantity).factor)
                 si_units.append(SI_UNIT[quantity])
@@ -220,13 +227,13 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
     columns: dict[str, np.ndarray] = {}
     text_cols: dict[str, tuple[str, ...]] = {}
     for j, name in enumerate(names):
-        canonical = channel_quantity(name) is not None
+        canonical = channel_quantity(name, controls) is not None
         values = np.empty(len(cells))
         numeric = True
         for i, row in enumerate(cells):
             s = row[j].strip()
             if not s:
-                if name == "t" or is_control(name):
+                if name == "t" or name in controls:
                     raise LogError(source, "empty cell; a value is required here", line=data_lines[i], column=name)
                 values[i] = math.nan
                 continue
@@ -256,7 +263,7 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
             line=data_lines[k], column="t",
         )
     for name in columns:
-        if (is_vane(name) or is_control(name) or name in _BOUNDED_ANGLE) and unit_names[names.index(name)] in (None, "rad"):
+        if (is_vane(name) or name in controls or name in _BOUNDED_ANGLE) and unit_names[names.index(name)] in (None, "rad"):
             a = columns[name]
             big = np.flatnonzero(np.abs(a) > math.pi)
             if big.size:
@@ -276,6 +283,7 @@ def parse_maneuver_log(data: bytes | str, source: str = "<log>", default_name: s
         text=text_cols,
         source=source,
         column_order=tuple(n for n in names if n != "t"),
+        control_names=controls,
     )
 
 
@@ -307,39 +315,49 @@ def write_table(
     return path
 
 
-def format_table(columns, units=None, metadata=None, comments=(), text=None) -> str:
-    """The CSV text :func:`write_table` writes."""
+def format_table(columns, units=None, metadata=None, comments=(), text=None, order=None) -> str:
+    """The CSV text :func:`write_table` writes; ``order`` gives the column order (default: numeric, then text)."""
     units = units or {}
     text = {k: list(v) for k, v in (text or {}).items()}
     buf = _io.StringIO()
     for k, v in (metadata or {}).items():
-        if not re.match(r"^[A-Za-z_][A-Za-z0-9_.\-]*$", k) or "\n" in str(v):
+        if not re.match(r"^[A-Za-z_][A-Za-z0-9_.\-]*$", k) or "\n" in str(v) or "\r" in str(v):
             raise ValueError(f"metadata key {k!r} or its value cannot be written as '# key: value'")
         buf.write(f"# {k}: {v}\n")
     for c in comments:
-        buf.write(c if c.startswith("#") else f"# {c}")
-        buf.write("\n")
-    names = list(columns) + list(text)
-    arrays = [np.asarray(columns[n], dtype=float) for n in columns]
-    n = len(arrays[0]) if arrays else len(next(iter(text.values()), []))
-    for name, a in zip(columns, arrays):
-        if a.shape != (n,):
-            raise ValueError(f"column '{name}' has shape {a.shape}, expected ({n},)")
+        line = c if c.startswith("#") else f"# {c}"
+        if _META_RE.match(line) or "\n" in line or "\r" in line:
+            raise ValueError(f"comment {c!r} would read back as metadata or break the file; give it as metadata or reword it")
+        buf.write(line + "\n")
+    names = list(order) if order is not None else list(columns) + list(text)
+    if sorted(names) != sorted(list(columns) + list(text)):
+        raise ValueError(f"order {names} does not list exactly the columns {list(columns) + list(text)}")
+    cells = {}
+    n = None
+    for name in names:
+        if name in columns:
+            a = np.asarray(columns[name], dtype=float)
+            cells[name] = [_fmt(v) for v in a.tolist()]
+        else:
+            cells[name] = [str(v) for v in text[name]]
+        if n is None:
+            n = len(cells[name])
+        if len(cells[name]) != n or (name in columns and np.ndim(columns[name]) != 1):
+            raise ValueError(f"column '{name}' has {len(cells[name])} values, expected {n}")
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow([f"{c} [{units[c]}]" if units.get(c) else c for c in names])
-    for i in range(n):
-        writer.writerow([_fmt(a[i]) for a in arrays] + [text[c][i] for c in text])
+    writer.writerows(zip(*(cells[c] for c in names)))
     return buf.getvalue()
 
 
 def format_maneuver_log(m: Maneuver) -> str:
-    """The Maneuver log v1 text of ``m`` (SI units in brackets, metadata, comments, extras kept)."""
+    """The Maneuver log v1 text of ``m`` (SI units in brackets, metadata, comments, extras and column order kept)."""
     numeric = [c for c in m.column_order if c in m.channels]
     columns = {"t": m.t, **{c: m.channels[c] for c in numeric}}
     units = {"t": "s", **{c: m.units[c] for c in numeric}}
     metadata = dict(m.metadata)
     metadata.setdefault("maneuver", m.name)
-    return format_table(columns, units, metadata, m.comments, {c: m.text[c] for c in m.column_order if c in m.text})
+    return format_table(columns, units, metadata, m.comments, dict(m.text), order=["t", *m.column_order])
 
 
 def write_maneuver_log(path: str | os.PathLike, m: Maneuver) -> Path:
@@ -374,8 +392,16 @@ def load_aircraft(path: str | os.PathLike) -> Aircraft:
         raise AircraftError(f"{path}: is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})") from None
     if not text.strip():
         raise AircraftError(f"{path}: the file is empty; an Aircraft file is a JSON object")
+    def no_repeats(pairs):
+        seen = {}
+        for k, v in pairs:
+            if k in seen:
+                raise AircraftError(f"{path}: key '{k}' appears twice in one object; the second would silently win")
+            seen[k] = v
+        return seen
+
     try:
-        d = json.loads(text)
+        d = json.loads(text, object_pairs_hook=no_repeats)
     except json.JSONDecodeError as e:
         raise AircraftError(f"{path}: line {e.lineno}, column {e.colno}: not valid JSON: {e.msg}") from None
     return aircraft_from_dict(d, source=str(path))

@@ -20,6 +20,7 @@ __all__ = [
     "channel_quantity",
     "is_control",
     "is_vane",
+    "BASE_CONTROLS",
     "REQUIRED_CHANNELS",
     "DEFAULT_TRIM_SECONDS",
     "ATTITUDE_CHANNELS",
@@ -42,24 +43,31 @@ _FIXED_QUANTITY = {
     "phi": "angle", "theta": "angle", "psi": "angle",
 }
 _VANE_RE = re.compile(r"^(alpha|beta)_[A-Za-z0-9][A-Za-z0-9_]*$")
-_CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
+#: Names that look like vanes but are derived quantities (kept as extra channels).
+_NOT_VANES = frozenset({"alpha_dot", "beta_dot", "alpha_ddot", "beta_ddot"})
+#: The controls every log carries; others (dsp, df, ...) are controls only when the aircraft file lists them.
+BASE_CONTROLS: tuple[str, ...] = ("de", "da", "dr")
 
 
 def is_vane(name: str) -> bool:
-    """True for an air-data vane channel ``alpha_<id>`` or ``beta_<id>``."""
-    return bool(_VANE_RE.match(name))
+    """True for an air-data vane channel ``alpha_<id>`` or ``beta_<id>`` (not ``alpha_dot``)."""
+    return bool(_VANE_RE.match(name)) and name not in _NOT_VANES
 
 
-def is_control(name: str) -> bool:
-    """True for a control-surface channel ``d<name>`` (de, da, dr, dsp, ...)."""
-    return bool(_CONTROL_RE.match(name)) and name not in _FIXED_QUANTITY
+def is_control(name: str, controls=BASE_CONTROLS) -> bool:
+    """True when ``name`` is one of ``controls`` (the aircraft file's list; de, da, dr by default)."""
+    return name in controls
 
 
-def channel_quantity(name: str) -> str | None:
-    """The quantity of a canonical channel (``'angle'``, ``'speed'``, ...), ``None`` for an extra channel."""
+def channel_quantity(name: str, controls=BASE_CONTROLS) -> str | None:
+    """The quantity of a canonical channel (``'angle'``, ``'speed'``, ...), ``None`` for an extra channel.
+
+    ``controls`` are the control channels the aircraft file declares: a
+    ``d<name>`` channel it does not list (say ``drag``) is an extra channel.
+    """
     if name in _FIXED_QUANTITY:
         return _FIXED_QUANTITY[name]
-    if is_vane(name) or is_control(name):
+    if is_vane(name) or name in controls:
         return "angle"
     return None
 
@@ -88,6 +96,11 @@ class Maneuver:
         Extra channels whose cells are not numbers, kept verbatim.
     source : str
         Where the maneuver came from (a path), for messages.
+    column_order : tuple of str
+        Channel order of the file (numeric and text channels), kept when written again.
+    control_names : tuple of str
+        The controls the log was read with (the aircraft file's list); other
+        ``d<name>`` channels are extra channels.
     """
 
     name: str
@@ -99,6 +112,7 @@ class Maneuver:
     text: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: MappingProxyType({}))
     source: str = ""
     column_order: tuple[str, ...] = ()
+    control_names: tuple[str, ...] = BASE_CONTROLS
 
     def __post_init__(self):
         t = np.array(self.t, dtype=float)
@@ -119,7 +133,7 @@ class Maneuver:
         if missing_units:
             raise ValueError(f"{self.name}: no unit given for channels {sorted(missing_units)}")
         for k in chans:
-            q = channel_quantity(k)
+            q = channel_quantity(k, self.control_names)
             if q is not None and self.units[k] != SI_UNIT[q]:
                 raise ValueError(f"{self.name}: canonical channel '{k}' must be stored in {SI_UNIT[q]}, got {self.units[k]}")
         object.__setattr__(self, "t", t)
@@ -127,6 +141,7 @@ class Maneuver:
         object.__setattr__(self, "units", MappingProxyType({k: self.units[k] for k in chans}))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
         object.__setattr__(self, "text", MappingProxyType({k: tuple(v) for k, v in self.text.items()}))
+        object.__setattr__(self, "control_names", tuple(self.control_names))
         order = [c for c in self.column_order if c in chans or c in self.text]
         order += [c for c in list(chans) + list(self.text) if c not in order]
         object.__setattr__(self, "column_order", tuple(order))
@@ -161,12 +176,12 @@ class Maneuver:
     @property
     def controls(self) -> tuple[str, ...]:
         """The control-surface channels of the log."""
-        return tuple(c for c in self.channels if is_control(c))
+        return tuple(c for c in self.channels if c in self.control_names)
 
     @property
     def extra_channels(self) -> tuple[str, ...]:
         """Channels that are not canonical (kept: candidate explanations for a mismatch)."""
-        return tuple(c for c in self.column_order if channel_quantity(c) is None)
+        return tuple(c for c in self.column_order if channel_quantity(c, self.control_names) is None)
 
     def stack(self, names) -> np.ndarray:
         """The channels ``names`` as one time-first array, shape (n, len(names))."""
