@@ -14,7 +14,7 @@ import copy
 import math
 
 from .aircraft import Aircraft, aircraft_from_dict
-from .units import FT, LBF, SLUG, G0
+from .units import FT, G0, LBF, SLUG
 
 __all__ = ["BUILTIN_AIRCRAFT", "DEFAULT_AIRCRAFT", "builtin_aircraft", "builtin_aircraft_dict"]
 

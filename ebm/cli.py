@@ -90,7 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _simulate(args) -> int:
     from .builtin_aircraft import BUILTIN_AIRCRAFT
-    from .flighttest import TRUTH_AERO, SensorModel, parse_effect_spec, simulate_campaign
+    from .flighttest import (
+        TRUTH_AERO,
+        SensorModel,
+        parse_effect_spec,
+        simulate_campaign,
+    )
     from .io import resolve_aircraft, write_campaign
 
     if args.maneuvers < 1:

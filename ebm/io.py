@@ -24,14 +24,20 @@ import json
 import math
 import os
 import re
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Iterable, Mapping
 
 import numpy as np
 
 from .aircraft import Aircraft, AircraftError, aircraft_from_dict, aircraft_to_dict
 from .builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
-from .maneuver import BASE_CONTROLS, REQUIRED_CHANNELS, Maneuver, channel_quantity, is_vane
+from .maneuver import (
+    BASE_CONTROLS,
+    REQUIRED_CHANNELS,
+    Maneuver,
+    channel_quantity,
+    is_vane,
+)
 from .units import SI_UNIT, UNITS, UnitError, lookup
 
 __all__ = [

@@ -7,9 +7,9 @@ Reading and writing files is :mod:`ebm.io`'s job.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 

@@ -24,13 +24,17 @@ states.  Eq. (9) as restored in ERRATA.md::
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 
 from .aircraft import Aircraft
-from .dynamics import DynamicsParams, angular_acceleration, angular_acceleration_jacobian
+from .dynamics import (
+    DynamicsParams,
+    angular_acceleration,
+    angular_acceleration_jacobian,
+)
 from .states import StateLayout
 
 __all__ = [

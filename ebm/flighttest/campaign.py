@@ -8,9 +8,9 @@ calibration constants.  Writing it to disk is :func:`ebm.io.write_campaign`.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 

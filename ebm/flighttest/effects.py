@@ -29,7 +29,8 @@ moderate strengths.
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, Mapping
+from collections.abc import Mapping
+from typing import ClassVar
 
 import numpy as np
 from scipy import signal

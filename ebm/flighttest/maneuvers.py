@@ -18,9 +18,9 @@ maneuver depends only on the seed and its position in the campaign.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from math import radians
-from typing import Mapping, Sequence
 
 import numpy as np
 

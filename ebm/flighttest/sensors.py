@@ -21,10 +21,10 @@ angles after sampling, so it stays meaningful through the vertical.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from math import radians
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 from scipy import signal

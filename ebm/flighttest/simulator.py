@@ -19,10 +19,10 @@ Many maneuvers are integrated together: every array has a leading batch axis.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from math import radians
 from types import MappingProxyType
-from typing import Mapping, Sequence
 
 import numpy as np
 from scipy import optimize

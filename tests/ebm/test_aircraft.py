@@ -12,8 +12,18 @@ import math
 import numpy as np
 import pytest
 
-from ebm.aircraft import Aircraft, AircraftError, Inertia, aircraft_from_dict, aircraft_to_dict
-from ebm.builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft, builtin_aircraft_dict
+from ebm.aircraft import (
+    Aircraft,
+    AircraftError,
+    Inertia,
+    aircraft_from_dict,
+    aircraft_to_dict,
+)
+from ebm.builtin_aircraft import (
+    BUILTIN_AIRCRAFT,
+    builtin_aircraft,
+    builtin_aircraft_dict,
+)
 from ebm.dynamics import DynamicsParams, angular_acceleration, inertia_constants
 from ebm.states import StateLayout
 

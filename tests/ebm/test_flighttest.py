@@ -5,10 +5,17 @@ from scipy import signal
 
 from ebm import measurements as Mm
 from ebm.builtin_aircraft import builtin_aircraft
-from ebm.flighttest import SensorModel, SimulationError, TruthModel, make_effect, schweizer_2_32_aero, simulate_campaign
+from ebm.flighttest import (
+    SensorModel,
+    SimulationError,
+    TruthModel,
+    make_effect,
+    schweizer_2_32_aero,
+    simulate_campaign,
+)
 from ebm.flighttest.campaign import truth_columns
 from ebm.flighttest.sensors import presample_filter
-from ebm.units import LBF, MPH, G0
+from ebm.units import G0, LBF, MPH
 
 DEG = np.pi / 180
 

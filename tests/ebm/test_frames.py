@@ -4,8 +4,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ebm.frames import (
-    dcm_body_from_ned, euler_from_quat, gravity_body, quat_derivative, quat_from_euler, quat_multiply,
-    quat_normalize, quat_omega_matrix, skew,
+    dcm_body_from_ned,
+    euler_from_quat,
+    gravity_body,
+    quat_derivative,
+    quat_from_euler,
+    quat_multiply,
+    quat_normalize,
+    quat_omega_matrix,
+    skew,
 )
 
 RNG = np.random.default_rng(7)
