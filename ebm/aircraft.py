@@ -19,7 +19,7 @@ from the centre of mass)::
                               must hold de, da, dr; others named d<name>
     sensors                   required:
       accelerometer           {position (3,) required, sigma [m/s^2]}
-      angular_accelerometer   {sigma [rad/s^2]}            optional
+      angular_accelerometer   {sigma [rad/s^2]}            optional: present when installed
       gyro                    {sigma [rad/s]}              optional
       airspeed                {position (3,) required, sigma [m/s]}
       vanes                   {alpha_<id>|beta_<id>: {kind: alpha|beta, position (3,), sigma [rad]}},
@@ -134,7 +134,8 @@ class Sensors:
     airspeed_position: tuple[float, float, float]
     vanes: tuple[Vane, ...]
     accelerometer_sigma: float = DEFAULT_SIGMA["accelerometer"]
-    angular_accelerometer_sigma: float = DEFAULT_SIGMA["angular_accelerometer"]
+    #: ``None`` when the aircraft has no angular accelerometers (the file has no such section)
+    angular_accelerometer_sigma: float | None = None
     gyro_sigma: float = DEFAULT_SIGMA["gyro"]
     airspeed_sigma: float = DEFAULT_SIGMA["airspeed"]
     altimeter_sigma: float = DEFAULT_SIGMA["altimeter"]
@@ -294,7 +295,9 @@ def _sensors(source: str, d: Any) -> Sensors:
     )
     acc = _keys(source, d["accelerometer"], "sensors.accelerometer", ("position", "sigma"), ("position",))
     asp = _keys(source, d["airspeed"], "sensors.airspeed", ("position", "sigma"), ("position",))
-    angacc = _keys(source, d.get("angular_accelerometer", {}), "sensors.angular_accelerometer", ("sigma",))
+    angacc = None
+    if "angular_accelerometer" in d:
+        angacc = _keys(source, d["angular_accelerometer"], "sensors.angular_accelerometer", ("sigma",))
     gyro = _keys(source, d.get("gyro", {}), "sensors.gyro", ("sigma",))
     alt = _keys(source, d.get("altimeter", {}), "sensors.altimeter", ("sigma",))
     vanes_d = d["vanes"]
@@ -320,7 +323,9 @@ def _sensors(source: str, d: Any) -> Sensors:
         airspeed_position=_vector3(source, asp["position"], "sensors.airspeed.position"),
         vanes=tuple(vanes),
         accelerometer_sigma=_sigma(source, acc, "sensors.accelerometer", DEFAULT_SIGMA["accelerometer"]),
-        angular_accelerometer_sigma=_sigma(source, angacc, "sensors.angular_accelerometer", DEFAULT_SIGMA["angular_accelerometer"]),
+        angular_accelerometer_sigma=None if angacc is None else _sigma(
+            source, angacc, "sensors.angular_accelerometer", DEFAULT_SIGMA["angular_accelerometer"]
+        ),
         gyro_sigma=_sigma(source, gyro, "sensors.gyro", DEFAULT_SIGMA["gyro"]),
         airspeed_sigma=_sigma(source, asp, "sensors.airspeed", DEFAULT_SIGMA["airspeed"]),
         altimeter_sigma=_sigma(source, alt, "sensors.altimeter", DEFAULT_SIGMA["altimeter"]),
@@ -449,6 +454,15 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
 def aircraft_to_dict(ac: Aircraft) -> dict:
     """The Aircraft file v1 object of ``ac`` (every default explicit; JSON-serialisable)."""
     s = ac.sensors
+    sensors = {
+        "accelerometer": {"position": list(s.accelerometer_position), "sigma": s.accelerometer_sigma},
+        "gyro": {"sigma": s.gyro_sigma},
+        "airspeed": {"position": list(s.airspeed_position), "sigma": s.airspeed_sigma},
+        "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": v.sigma} for v in s.vanes},
+        "altimeter": {"sigma": s.altimeter_sigma},
+    }
+    if s.angular_accelerometer_sigma is not None:
+        sensors["angular_accelerometer"] = {"sigma": s.angular_accelerometer_sigma}
     out = {
         "version": 1,
         "name": ac.name,
@@ -460,14 +474,7 @@ def aircraft_to_dict(ac: Aircraft) -> dict:
         "aero_reference": list(ac.aero_reference),
         "engine_angular_momentum": list(ac.engine_angular_momentum),
         "controls": list(ac.controls),
-        "sensors": {
-            "accelerometer": {"position": list(s.accelerometer_position), "sigma": s.accelerometer_sigma},
-            "angular_accelerometer": {"sigma": s.angular_accelerometer_sigma},
-            "gyro": {"sigma": s.gyro_sigma},
-            "airspeed": {"position": list(s.airspeed_position), "sigma": s.airspeed_sigma},
-            "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": v.sigma} for v in s.vanes},
-            "altimeter": {"sigma": s.altimeter_sigma},
-        },
+        "sensors": sensors,
         "filter": {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in ac.filter.items()},
         "subspaces": {
             "alpha_edges_deg": list(ac.subspaces.alpha_edges_deg),

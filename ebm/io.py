@@ -138,6 +138,7 @@ def parse_maneuver_log(
     # split on line breaks only (str.splitlines would also split on \x0c, \x85, \u2028 inside text cells)
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     metadata: dict[str, str] = {}
+    meta_lines: dict[str, int] = {}
     comments: list[str] = []
     header_at = None
     for i, line in enumerate(lines):
@@ -151,6 +152,7 @@ def parse_maneuver_log(
                 if key in metadata:
                     raise LogError(source, f"metadata key '{key}' appears twice", line=i + 1)
                 metadata[key] = m.group(2).strip()
+                meta_lines[key] = i + 1
             else:
                 comments.append(stripped)
             continue
@@ -258,6 +260,14 @@ def parse_maneuver_log(
         else:
             text_cols[name] = tuple(row[j] for row in cells)
 
+    if "trim_seconds" in metadata:
+        try:
+            trim = float(metadata["trim_seconds"])
+        except ValueError:
+            trim = math.nan
+        if not (math.isfinite(trim) and trim > 0):
+            raise LogError(source, f"metadata trim_seconds = '{metadata['trim_seconds']}' must be a positive number of seconds",
+                           line=meta_lines["trim_seconds"])
     t = columns.pop("t")
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .aircraft import Aircraft
+from .aircraft import DEFAULT_SIGMA, Aircraft
 from .dynamics import (
     DynamicsParams,
     angular_acceleration,
@@ -135,9 +135,11 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
     S = dyn.layout
     s = aircraft.sensors
     override = aircraft.filter.get("measurement_sigma", {})
+    # a log may carry angular accelerations the aircraft file does not declare: default sigma then
+    angacc = s.angular_accelerometer_sigma if s.angular_accelerometer_sigma is not None else DEFAULT_SIGMA["angular_accelerometer"]
     base_sigma = {
         "ax": s.accelerometer_sigma, "ay": s.accelerometer_sigma, "az": s.accelerometer_sigma,
-        "pdot": s.angular_accelerometer_sigma, "qdot": s.angular_accelerometer_sigma, "rdot": s.angular_accelerometer_sigma,
+        "pdot": angacc, "qdot": angacc, "rdot": angacc,
         "p": s.gyro_sigma, "q": s.gyro_sigma, "r": s.gyro_sigma,
         "V": s.airspeed_sigma, "h": s.altimeter_sigma,
     }

@@ -29,7 +29,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy import signal
 
-from ..aircraft import Aircraft
+from ..aircraft import DEFAULT_SIGMA, Aircraft
 from ..frames import euler_from_quat, quat_normalize
 
 __all__ = ["SensorModel", "Sensed", "draw_calibration", "true_signals", "presample_filter", "sense", "DEFAULT_RANGES"]
@@ -64,7 +64,8 @@ class SensorModel:
     control_sigma : noise of the control-position transducers (0.05 deg).
     attitude_sigma : noise of the attitude reference (0.2 deg, reference/aircraft.md).
     log_attitude : write ``phi theta psi`` (an attitude reference used only to initialise).
-    log_angular_accelerations : write ``pdot qdot rdot`` (the paper's angular accelerometers).
+    log_angular_accelerations : write ``pdot qdot rdot`` (the paper's angular accelerometers);
+        ``None``: when the aircraft file declares angular accelerometers.
     """
 
     sample_rate_hz: float = 20.0
@@ -77,7 +78,7 @@ class SensorModel:
     control_sigma: float = radians(0.05)
     attitude_sigma: float = radians(0.2)
     log_attitude: bool = True
-    log_angular_accelerations: bool = True
+    log_angular_accelerations: bool | None = None
     ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: DEFAULT_RANGES)
 
 
@@ -126,7 +127,10 @@ def true_signals(hist, aircraft: Aircraft, calibration: Mapping[str, float], mod
     r = np.asarray(s.accelerometer_position)
     acc = hist.aux["f_cg"] + np.cross(omega_dot, r) + np.cross(omega, np.cross(omega, r))
     out["ax"], out["ay"], out["az"] = acc.T
-    if model.log_angular_accelerations:
+    log_angacc = model.log_angular_accelerations
+    if log_angacc is None:
+        log_angacc = s.angular_accelerometer_sigma is not None
+    if log_angacc:
         out["pdot"], out["qdot"], out["rdot"] = omega_dot.T
     for k, c in enumerate(("p", "q", "r")):
         out[c] = omega[:, k] + calibration[f"b_{c}"]
@@ -179,7 +183,9 @@ def _sigma(channel: str, aircraft: Aircraft, model: SensorModel) -> float:
     s = aircraft.sensors
     kind = _kind(channel, aircraft)
     base = {
-        "accelerometer": s.accelerometer_sigma, "angular_accelerometer": s.angular_accelerometer_sigma,
+        "accelerometer": s.accelerometer_sigma,
+        "angular_accelerometer": DEFAULT_SIGMA["angular_accelerometer"] if s.angular_accelerometer_sigma is None
+        else s.angular_accelerometer_sigma,
         "gyro": s.gyro_sigma, "airspeed": s.airspeed_sigma, "altimeter": s.altimeter_sigma,
         "control": model.control_sigma, "phi": model.attitude_sigma, "theta": model.attitude_sigma,
         "psi": model.attitude_sigma,

@@ -516,3 +516,13 @@ def test_inertia_constants_printed_values():
     assert c.C6 == pytest.approx(68.0 / 1491.0, rel=1e-14)
     assert c.C11 == pytest.approx(68.0 / 3932.0, rel=1e-14)
     assert math.isclose(Inertia(2508.0, 1491.0, 3932.0, 68.0).gamma, 2508.0 * 3932.0 - 68.0**2)
+
+
+def test_angular_accelerometers_are_present_only_when_declared():
+    """No sensors.angular_accelerometer section: none installed (sigma None); the section round-trips."""
+    d = aircraft_to_dict(builtin_aircraft())
+    assert d["sensors"]["angular_accelerometer"] == {"sigma": 0.05}
+    del d["sensors"]["angular_accelerometer"]
+    ac = aircraft_from_dict(d)
+    assert ac.sensors.angular_accelerometer_sigma is None
+    assert "angular_accelerometer" not in aircraft_to_dict(ac)["sensors"]

@@ -319,3 +319,17 @@ def test_effect_specs_are_parsed_and_checked():
         parse_effect_spec("separation-lag:tau3=1")
     with pytest.raises(ValueError, match="not a number"):
         parse_effect_spec("vane-lag:tau=fast")
+
+
+def test_logs_carry_the_sensors_the_aircraft_file_declares():
+    """Without angular accelerometers in the file the log has no pdot/qdot/rdot; with a fourth vane it has it."""
+    from ebm.aircraft import aircraft_from_dict, aircraft_to_dict
+
+    d = aircraft_to_dict(builtin_aircraft())
+    del d["sensors"]["angular_accelerometer"]
+    d["sensors"]["vanes"]["alpha_boom"] = {"kind": "alpha", "position": [4.0, 0.0, 0.0], "sigma": 0.005}
+    c = simulate_campaign(aircraft_from_dict(d), n_maneuvers=1, maneuver_seconds=1.0)
+    log = c.maneuvers[0].log
+    assert not {"pdot", "qdot", "rdot"} & set(log.channels)
+    assert log.vanes == ("alpha_r", "alpha_l", "beta_r", "alpha_boom")
+    assert {"alpha_boom_scale", "alpha_boom_bias"} <= set(c.maneuvers[0].truth)

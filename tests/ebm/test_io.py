@@ -631,3 +631,11 @@ def test_load_aircraft_refuses_a_repeated_key(tmp_path):
     path = put(tmp_path, text, "ac.json")
     with pytest.raises(AircraftError, match="key 'mass' appears twice"):
         load_aircraft(path)
+
+
+def test_trim_seconds_metadata_must_be_a_positive_number(tmp_path):
+    """'# trim_seconds: soon' is refused naming its line; a valid value is used by Maneuver.trim_seconds."""
+    refused(put(tmp_path, "# maneuver: x\n# trim_seconds: soon\n" + VALID), "trim_seconds", "positive", line=2)
+    refused(put(tmp_path, "# trim_seconds: -1\n" + VALID, "b.csv"), "trim_seconds", line=1)
+    assert read_maneuver_log(put(tmp_path, "# trim_seconds: 2.5\n" + VALID, "c.csv")).trim_seconds == 2.5
+    assert read_maneuver_log(put(tmp_path, VALID, "d.csv")).trim_seconds == 2.0  # the documented default
