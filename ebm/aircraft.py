@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from .maneuver import is_vane
 from .states import StateLayout
 
 __all__ = [
@@ -89,7 +90,6 @@ DEFAULT_SIGMA: Mapping[str, float] = MappingProxyType(
 FILTER_KEYS: tuple[str, ...] = ("initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds")
 
 _CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
-_VANE_RE = re.compile(r"^(alpha|beta)_[A-Za-z0-9][A-Za-z0-9_]*$")
 
 
 class AircraftError(ValueError):
@@ -139,6 +139,12 @@ class Sensors:
     gyro_sigma: float = DEFAULT_SIGMA["gyro"]
     airspeed_sigma: float = DEFAULT_SIGMA["airspeed"]
     altimeter_sigma: float = DEFAULT_SIGMA["altimeter"]
+
+    @property
+    def angular_accelerometer_sigma_or_default(self) -> float:
+        """The angular accelerometers' sigma, or the default for a log that has them when the file does not."""
+        s = self.angular_accelerometer_sigma
+        return DEFAULT_SIGMA["angular_accelerometer"] if s is None else s
 
     def vane(self, name: str) -> Vane:
         """The vane called ``name``."""
@@ -310,7 +316,7 @@ def _sensors(source: str, d: Any) -> Sensors:
         kind = vd["kind"]
         if kind not in ("alpha", "beta"):
             raise AircraftError(f"{source}: {path}.kind = {json_like(kind)}: must be 'alpha' or 'beta'")
-        if not _VANE_RE.match(str(name)) or not str(name).startswith(kind + "_"):
+        if not is_vane(str(name)) or not str(name).startswith(kind + "_"):
             raise AircraftError(
                 f"{source}: {path}: a {kind} vane must be named '{kind}_<id>' (its log channel), got '{name}'"
             )
@@ -362,9 +368,8 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
             m = _keys(source, d[key], f"filter.{key}", layout.names)
             out[key] = MappingProxyType({k: _number(source, v, f"filter.{key}.{k}", nonnegative=True) for k, v in m.items()})
     if "measurement_sigma" in d:
-        m = d["measurement_sigma"]
-        if not isinstance(m, Mapping):
-            raise AircraftError(f"{source}: filter.measurement_sigma = {json_like(m)}: must be an object {{channel: sigma}}")
+        channels = ("ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V", *layout.vanes, "h")
+        m = _keys(source, d["measurement_sigma"], "filter.measurement_sigma", channels)
         out["measurement_sigma"] = MappingProxyType(
             {str(k): _number(source, v, f"filter.measurement_sigma.{k}", positive=True) for k, v in m.items()}
         )

@@ -96,6 +96,7 @@ def _simulate(args) -> int:
         parse_effect_spec,
         simulate_campaign,
     )
+    from .flighttest.campaign import CAMPAIGN_ALTITUDE
     from .io import resolve_aircraft, write_campaign
 
     if args.maneuvers < 1:
@@ -118,7 +119,7 @@ def _simulate(args) -> int:
     written = write_campaign(args.out, campaign, force=args.force)
     if args.quiet:
         return 0
-    say(f"done in {time.perf_counter() - t0:.1f} s; stall speed {campaign.stall_speed:.1f} m/s TAS at 2200 m\n")
+    say(f"done in {time.perf_counter() - t0:.1f} s; stall speed {campaign.stall_speed:.1f} m/s TAS at {CAMPAIGN_ALTITUDE:.0f} m\n")
     say(f"{'maneuver':28s} {'samples':>7s} {'alpha [deg]':>14s} {'|beta| max':>10s} {'V [m/s]':>12s}")
     for m in campaign.maneuvers:
         a, b, V = np.degrees(m.truth["alpha"]), np.degrees(np.abs(m.truth["beta"])), m.truth["V"]

@@ -10,7 +10,8 @@ Refusals name the file, the line and the column.  Two decisions the contract
 leaves open:
 
 * An **empty cell** is a missing sample (NaN inside): allowed in measurement
-  channels and extra channels, refused in ``t`` and the controls.  The tokens
+  channels and extra channels, refused in ``t`` and the controls; a required
+  measurement channel may miss at most half of its samples.  The tokens
   ``nan`` / ``inf`` are refused in canonical channels: they come from a faulty
   conversion, not from a sensor.
 * A leading UTF-8 byte-order mark is accepted and dropped.
@@ -57,6 +58,8 @@ __all__ = [
 
 _HEADER_RE = re.compile(r"^\s*([^\[\]]*?)\s*(?:\[\s*([^\[\]]*?)\s*\])?\s*$")
 _META_RE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:\s?(.*)$")
+#: Largest share of empty cells (missing samples) a required measurement channel may have.
+MAX_MISSING_SHARE = 0.5
 #: Angle channels whose values cannot exceed pi in magnitude (so a larger value in rad is degrees).
 _BOUNDED_ANGLE = ("phi", "theta")
 
@@ -161,8 +164,17 @@ def parse_maneuver_log(
     if header_at is None:
         raise LogError(source, "has no header row (only comments or metadata)")
 
-    rows = list(csv.reader(_io.StringIO("\n".join(lines[header_at:]))))
-    header = rows[0]
+    # (row, first physical line of the row); reader.line_num counts quoted newlines too
+    reader = csv.reader(_io.StringIO("\n".join(lines[header_at:])))
+    rows: list[tuple[list[str], int]] = []
+    start = 1
+    try:
+        for row in reader:
+            rows.append((row, header_at + start))
+            start = reader.line_num + 1
+    except csv.Error as e:
+        raise LogError(source, f"is not a readable CSV file ({e})", line=header_at + reader.line_num) from None
+    header = rows[0][0]
     header_line = header_at + 1
     if len(header) == 1:
         for delim, word in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
@@ -213,14 +225,9 @@ def parse_maneuver_log(
         except UnitError as e:
             raise LogError(source, str(e), line=header_line, column=name) from None
 
-    body = rows[1:]
     data_lines: list[int] = []
     cells: list[list[str]] = []
-    line_no = header_line
-    # csv rows map one-to-one to physical lines here (no quoted newlines are produced by the
-    # writer); a quoted newline would only shift reported line numbers, never the values.
-    for row in body:
-        line_no += 1
+    for row, line_no in rows[1:]:
         if not row or all(not c.strip() for c in row):
             continue
         if row[0].lstrip().startswith("#"):
@@ -268,6 +275,14 @@ def parse_maneuver_log(
         if not (math.isfinite(trim) and trim > 0):
             raise LogError(source, f"metadata trim_seconds = '{metadata['trim_seconds']}' must be a positive number of seconds",
                            line=meta_lines["trim_seconds"])
+    for name in REQUIRED_CHANNELS[1:] + tuple(n for n in columns if is_vane(n)):
+        if name in columns:
+            missing_share = float(np.mean(np.isnan(columns[name])))
+            if missing_share > MAX_MISSING_SHARE:
+                raise LogError(
+                    source, f"{missing_share:.0%} of the samples are empty; a required channel may miss at most "
+                    f"{MAX_MISSING_SHARE:.0%}", column=name,
+                )
     t = columns.pop("t")
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)

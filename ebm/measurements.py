@@ -29,12 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .aircraft import DEFAULT_SIGMA, Aircraft
+from .aircraft import Aircraft
 from .dynamics import (
     DynamicsParams,
     angular_acceleration,
     angular_acceleration_jacobian,
 )
+from .maneuver import is_vane
 from .states import StateLayout
 
 __all__ = [
@@ -106,7 +107,7 @@ def measurement_channels(aircraft: Aircraft, available: Iterable[str]) -> tuple[
     avail = set(available)
     vane_names = [v.name for v in aircraft.sensors.vanes]
     for name in sorted(avail):
-        if (name.startswith("alpha_") or name.startswith("beta_")) and name not in vane_names:
+        if is_vane(name) and name not in vane_names:
             raise ValueError(
                 f"channel '{name}' is a vane the aircraft file '{aircraft.name}' does not declare "
                 f"(declared vanes: {', '.join(vane_names)}); its position is needed"
@@ -135,8 +136,7 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
     S = dyn.layout
     s = aircraft.sensors
     override = aircraft.filter.get("measurement_sigma", {})
-    # a log may carry angular accelerations the aircraft file does not declare: default sigma then
-    angacc = s.angular_accelerometer_sigma if s.angular_accelerometer_sigma is not None else DEFAULT_SIGMA["angular_accelerometer"]
+    angacc = s.angular_accelerometer_sigma_or_default
     base_sigma = {
         "ax": s.accelerometer_sigma, "ay": s.accelerometer_sigma, "az": s.accelerometer_sigma,
         "pdot": angacc, "qdot": angacc, "rdot": angacc,
@@ -144,10 +144,7 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
         "V": s.airspeed_sigma, "h": s.altimeter_sigma,
     }
     base_sigma.update({v.name: v.sigma for v in s.vanes})
-    unknown = set(override) - set(base_sigma)
-    if unknown:
-        raise ValueError(f"filter.measurement_sigma names unknown channels: {', '.join(sorted(unknown))}")
-    base_sigma.update(override)
+    base_sigma.update(override)  # keys checked when the aircraft file was read
     vanes = tuple(
         _VaneTerm(v.name, v.kind, np.asarray(v.position, dtype=float), S.vane_scale(v.name), S.vane_bias(v.name))
         for v in s.vanes

@@ -19,7 +19,7 @@ Lateral-directional derivatives from strip theory on the static curves
 
     Cl_p = -(f/12)(dCL_s/dalpha + CD_s)   (positive part halved: the autorotation band)
     Cl_r = (f/6) CL_s       Cn_p = -(f/12)(CL_s - dCD_s/dalpha)
-    Cn_r = -(f/6) CD_s + Cn_r_tail
+    Cn_r = -(f/6) CD_s + Cn_r_tail        (each plus an offset, zero for the 2-32)
     Cn_beta = Cn_beta0 [1 - 0.5 (1 - x)]     Cl_da = Cl_da0 [1 - 0.6 (1 - x)]
     Cl_beta = Cl_beta0 [1 + Cl_beta_sep (1 - x)]   CY_beta = CY_beta0 [1 - CY_beta_sep (1 - x)]
 
@@ -99,15 +99,18 @@ class SeparatedFlowAero:
     Cl_da_sep: float = 0.6
     Cl_dr: float = 0.003
     Cl_p_positive_scale: float = 0.5  # tempers the strip-theory autorotation peak (+0.65 -> +0.33)
-    p_hat_sat: float = 0.05  # roll-damping saturation
+    p_hat_sat: float = 0.1  # roll-damping saturation: the autorotation band spans |p_hat| < ~0.1
     Cn_beta: float = 0.045
     Cn_beta_sep: float = 0.5
     Cn_da: float = 0.015  # adverse yaw in the DESIGN.md aileron sign
     Cn_dr: float = -0.035
     Cn_r_tail: float = -0.03
-    # separation dynamics (used only by the separation-lag effect)
-    tau1_cV: float = 15.0  # [c/V]
-    tau2_cV: float = 4.0  # [c/V]
+    # additive corrections to the strip-theory rate derivatives (zero for the 2-32; used to match
+    # published attached-flow values, e.g. the Navion's)
+    Cl_p_offset: float = 0.0
+    Cl_r_offset: float = 0.0
+    Cn_p_offset: float = 0.0
+    Cn_r_offset: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -151,19 +154,30 @@ class SeparatedFlowAero:
     def _tail_factor(self, alpha):
         return 1.0 - self.tail_stall * 0.5 * (1.0 + np.tanh(self.a_tail_stall * (alpha - self.alpha_tail_stall)))
 
+    @property
+    def taper_factor(self) -> float:
+        """Strip-theory spanwise factor ``f = (1 + 3 lambda) / (1 + lambda)``."""
+        return (1.0 + 3.0 * self.taper) / (1.0 + self.taper)
+
     def lateral_derivatives(self, alpha, beta=0.0) -> dict:
-        """Strip-theory rate derivatives at ``alpha``: Cl_p (local slope), Cl_r, Cn_p, Cn_r."""
-        CL, dCL, CD, dCD, _ = self._static_curves(alpha, beta)
-        f = (1.0 + 3.0 * self.taper) / (1.0 + self.taper)
+        """Rate derivatives at ``alpha`` from the static curves: Cl_p (slope at p_hat = 0), Cl_r, Cn_p, Cn_r."""
+        return self._rate_derivatives(*self._static_curves(alpha, beta)[:4])
+
+    def _rate_derivatives(self, CL, dCL, CD, dCD) -> dict:
+        f = self.taper_factor
         clp = -(f / 12.0) * (dCL + CD)
-        clp = np.where(clp > 0.0, self.Cl_p_positive_scale * clp, clp)
-        return {"Cl_p": clp, "Cl_r": (f / 6.0) * CL, "Cn_p": -(f / 12.0) * (CL - dCD), "Cn_r": -(f / 6.0) * CD + self.Cn_r_tail}
+        clp = np.where(clp > 0.0, self.Cl_p_positive_scale * clp, clp) + self.Cl_p_offset
+        return {
+            "Cl_p": clp,
+            "Cl_r": (f / 6.0) * CL + self.Cl_r_offset,
+            "Cn_p": -(f / 12.0) * (CL - dCD) + self.Cn_p_offset,
+            "Cn_r": -(f / 6.0) * CD + self.Cn_r_tail + self.Cn_r_offset,
+        }
 
     @property
     def Cl_p0(self) -> float:
-        """Attached-flow roll damping (strip theory at alpha = alpha0)."""
-        f = (1.0 + 3.0 * self.taper) / (1.0 + self.taper)
-        return -(f / 12.0) * (self.CL_alpha + self.CD0)
+        """Attached-flow roll damping (strip theory at alpha = alpha0, with the offset)."""
+        return -(self.taper_factor / 12.0) * (self.CL_alpha + self.CD0) + self.Cl_p_offset
 
     # --- the model -----------------------------------------------------------
 
@@ -193,18 +207,16 @@ class SeparatedFlowAero:
             self.Cm0 + self.Cm_alpha * alpha + self.Cm_q * eta_q * q_hat + self.Cm_alphadot * alpha_dot_hat
             + self.Cm_de * eta_e * de + self.dCm_sep * sep + self.Cm_beta2 * b2
         )
-        f = (1.0 + 3.0 * self.taper) / (1.0 + self.taper)
-        clp = -(f / 12.0) * (dCL_s + CD_s)
-        clp = np.where(clp > 0.0, self.Cl_p_positive_scale * clp, clp)
+        rd = self._rate_derivatives(CL_s, dCL_s, CD_s, dCD_s)
         clp0 = self.Cl_p0
-        roll_damping = clp0 * p_hat + (clp - clp0) * self.p_hat_sat * np.tanh(p_hat / self.p_hat_sat)
+        roll_damping = clp0 * p_hat + (rd["Cl_p"] - clp0) * self.p_hat_sat * np.tanh(p_hat / self.p_hat_sat)
         Cl = (
-            self.Cl_beta * (1.0 + self.Cl_beta_sep * sep) * beta + roll_damping + (f / 6.0) * CL_s * r_hat
+            self.Cl_beta * (1.0 + self.Cl_beta_sep * sep) * beta + roll_damping + rd["Cl_r"] * r_hat
             + self.Cl_da * (1.0 - self.Cl_da_sep * sep) * da + self.Cl_dr * dr
         )
         Cn = (
-            self.Cn_beta * (1.0 - self.Cn_beta_sep * sep) * beta - (f / 12.0) * (CL_s - dCD_s) * p_hat
-            + (-(f / 6.0) * CD_s + self.Cn_r_tail) * r_hat + self.Cn_da * da + self.Cn_dr * dr
+            self.Cn_beta * (1.0 - self.Cn_beta_sep * sep) * beta + rd["Cn_p"] * p_hat + rd["Cn_r"] * r_hat
+            + self.Cn_da * da + self.Cn_dr * dr
         )
         return AeroCoefficients(CL=CL, CD=CD, CC=CC, Cl=Cl, Cm=Cm, Cn=Cn, x=x, alpha=alpha, beta=beta)
 
@@ -254,18 +266,26 @@ def navion_aero() -> SeparatedFlowAero:
     """A Navion truth: Nelson's (Teper 1969) linear derivatives on the same separation structure.
 
     Polar fitted to CD0 = 0.05, CD_alpha = 0.33 at CL = 0.41; the stall parameters
-    are the 2-32's (the Navion data are linear only).  Nelson's +da rolls left, as
-    DESIGN.md's does, so Cl_da = -0.134 stands; Cn_da is taken adverse (+0.0035),
-    the sign LaRCsim's dimensional pair (L_da > 0, N_da < 0) implies.
+    are the 2-32's (the Navion data are linear only).  The strip-theory rate
+    derivatives get offsets so that at the reference condition (CL = 0.41) they
+    equal Nelson's Cl_p -0.41, Cl_r 0.107, Cn_p -0.0575, Cn_r -0.125.  Nelson's
+    +da rolls left, as DESIGN.md's does, so Cl_da = -0.134 stands; Cn_da is taken
+    adverse (+0.0035), the sign LaRCsim's dimensional pair (L_da > 0, N_da < 0) implies.
     """
     k = 0.33 / (2.0 * 0.41 * 4.44)
-    return SeparatedFlowAero(
+    base = SeparatedFlowAero(
         CL_alpha=4.44, alpha0=-0.41 / 4.44, CL_q=3.8, CL_de=0.355,
         CD0=0.05 - k * 0.41**2, k_induced=k,
         Cm0=0.0, Cm_alpha=-0.683, Cm_q=-9.96, Cm_alphadot=-4.36, Cm_de=-0.923,
         Cm_beta2=0.0, alpha_star_beta2=0.0,
         CY_beta=-0.564, CY_dr=0.157, Cl_beta=-0.074, Cl_da=-0.134, Cl_dr=0.0107,
-        Cn_beta=0.071, Cn_da=0.0035, Cn_dr=-0.072, Cn_r_tail=-0.09, taper=0.54,
+        Cn_beta=0.071, Cn_da=0.0035, Cn_dr=-0.072, Cn_r_tail=0.0, taper=0.54,
+    )
+    strip = base.lateral_derivatives(0.0)  # alpha = 0 is CL = 0.41 here
+    return replace(
+        base,
+        Cl_p_offset=-0.41 - float(strip["Cl_p"]), Cl_r_offset=0.107 - float(strip["Cl_r"]),
+        Cn_p_offset=-0.0575 - float(strip["Cn_p"]), Cn_r_offset=-0.125 - float(strip["Cn_r"]),
     )
 
 

@@ -18,7 +18,8 @@ from ..aircraft import Aircraft
 from ..builtin_aircraft import builtin_aircraft
 from ..dynamics import inertia_constants
 from ..frames import euler_from_quat
-from ..maneuver import Maneuver, channel_quantity
+from ..maneuver import ATTITUDE_CHANNELS, Maneuver, channel_quantity
+from ..measurements import measurement_channels
 from ..subspaces import SampleCounts, SubspaceGrid
 from ..units import SI_UNIT
 from .aero import TRUTH_AERO, SeparatedFlowAero
@@ -234,11 +235,21 @@ def simulate_campaign(
         name = f"{i + 1:02d}-{prog.name}"
         channels = dict(sensed.channels)
         order = _log_order(channels, aircraft)
+        extra_units = {}
+        for e in effects:
+            for ch, (values, unit) in e.extra_channels(sensed.t, truth, rng).items():
+                if ch in channels or channel_quantity(ch, aircraft.controls) is not None:
+                    raise ValueError(f"effect '{e.name}' adds channel '{ch}', which is a canonical or existing channel")
+                channels[ch] = np.asarray(values, dtype=float)
+                extra_units[ch] = unit
+                order.append(ch)
+                truth[ch] = channels[ch]
+                units[ch] = unit
         log = Maneuver(
             name=name,
             t=sensed.t,
             channels={k: channels[k] for k in order},
-            units={k: _si_unit(k) for k in order},
+            units={k: extra_units.get(k) or _si_unit(k) for k in order},
             metadata={
                 "maneuver": name,
                 "description": prog.description,
@@ -249,6 +260,7 @@ def simulate_campaign(
             },
             source=f"simulated {name}",
             column_order=tuple(order),
+            control_names=aircraft.controls,
         )
         out.append(SimulatedManeuver(prog, log, MappingProxyType(truth), MappingProxyType(units), MappingProxyType(cal),
                                      sensed, hist.trim, hist if keep_history else None))
@@ -256,10 +268,9 @@ def simulate_campaign(
 
 
 def _log_order(channels: Mapping[str, np.ndarray], aircraft: Aircraft) -> list[str]:
-    fixed = ["ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V"]
-    order = [c for c in fixed if c in channels] + [v.name for v in aircraft.sensors.vanes if v.name in channels]
-    order += ["h"] + [c for c in aircraft.controls if c in channels] + [c for c in ("phi", "theta", "psi") if c in channels]
-    return order
+    """Measurements in vector order, then the controls and the attitude reference."""
+    order = list(measurement_channels(aircraft, channels))
+    return order + [c for c in aircraft.controls if c in channels] + [c for c in ATTITUDE_CHANNELS if c in channels]
 
 
 def _si_unit(channel: str) -> str:

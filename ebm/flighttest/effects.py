@@ -16,8 +16,9 @@ the sensors or the mass properties without editing the simulator core:
     extra body force [N] and moment about the centre of mass [N m];
 ``sensor_signals(t, signals)``
     the continuous sensor outputs before the presampling filter;
-``extra_channels(t, truth)``
-    channels the log gains (e.g. a thrust channel the model does not use).
+``extra_channels(t, truth, rng)``
+    channels the log gains (e.g. a thrust channel the model does not use):
+    ``{name: (values at the sample times, unit)}``, noise up to the effect.
 
 Every hook has a no-op default.  All arrays of the dynamic hooks have a
 leading batch axis (one entry per maneuver simulated together).
@@ -36,6 +37,7 @@ import numpy as np
 from scipy import signal
 
 from ..aircraft import Aircraft, Inertia
+from ..maneuver import is_vane
 
 __all__ = ["Effect", "EFFECTS", "make_effect", "parse_effect_spec", "AeroContext"]
 
@@ -103,7 +105,7 @@ class Effect:
     def sensor_signals(self, t: np.ndarray, signals: dict) -> dict:
         return signals
 
-    def extra_channels(self, t: np.ndarray, truth: dict) -> dict:
+    def extra_channels(self, t: np.ndarray, truth: Mapping[str, np.ndarray], rng: np.random.Generator) -> dict:
         return {}
 
 
@@ -154,7 +156,7 @@ class VaneLag(Effect):
     def sensor_signals(self, t, signals):
         out = dict(signals)
         for k, v in signals.items():
-            if k.startswith("alpha_") or k.startswith("beta_"):
+            if is_vane(k):
                 out[k] = _first_order_lag(t, v, self.params["tau"])
         return out
 

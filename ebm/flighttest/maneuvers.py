@@ -148,7 +148,8 @@ class Pilot:
         limit = self.K_theta * (np.maximum(theta - self.theta_max, 0.0) - np.maximum(self.theta_min - theta, 0.0))
         limit = np.where(self.plane, 0.0, limit)
         z_b = dcm_body_from_ned(quat)[:, 2, :]  # body z axis in NED
-        e_plane = np.einsum("bi,bi->b", z_b, self.e_ref)
+        # roll error out of the loop plane: -z_b . e_ref = sin(phi) in upright flight, like the bank error
+        e_plane = -np.einsum("bi,bi->b", z_b, self.e_ref)
         e_phi = np.where(self.plane, e_plane, e_bank)
         e_a = ctx.alpha - (self.alpha_cmd[k] - limit)
         e_b = self.beta_cmd[k] - ctx.beta
@@ -160,8 +161,11 @@ class Pilot:
         # conditional integration: no wind-up while the surface is saturated
         free_e = sat[:, self.ide] == cmd[:, self.ide]
         free_r = sat[:, self.idr] == cmd[:, self.idr]
-        self.i_alpha = np.where(free_e, np.clip(self.i_alpha + e_a * self.dt, -0.6, 0.6), self.i_alpha)
-        self.i_beta = np.where(free_r, np.clip(self.i_beta + e_b * self.dt, -0.6, 0.6), self.i_beta)
+        # and the integral's authority is limited (12 deg of elevator, 15 deg of rudder), as a pilot's trim is
+        lim_a = np.radians(12.0) / np.maximum(self.Ki_alpha, 1e-9)
+        lim_b = np.radians(15.0) / np.maximum(self.Ki_beta, 1e-9)
+        self.i_alpha = np.where(free_e, np.clip(self.i_alpha + e_a * self.dt, -lim_a, lim_a), self.i_alpha)
+        self.i_beta = np.where(free_r, np.clip(self.i_beta + e_b * self.dt, -lim_b, lim_b), self.i_beta)
         return sat
 
 
@@ -213,16 +217,18 @@ PAPER_CAMPAIGN: tuple[str, ...] = (
 # |beta| target [deg] and alpha peak [deg] of the random and stall maneuvers, chosen so the
 # campaign covers the alpha/beta subspaces of Table 1 (jittered by the seed).
 _RANDOM_PLAN = {
-    "random-1": (3.0, 12.0), "random-2": (7.0, 13.5), "random-3": (11.0, 15.0), "random-4": (14.0, 12.5), "random-5": (16.0, 16.0),
-    "stall-1": (1.0, 22.0), "stall-2": (4.0, 26.0), "stall-3": (9.0, 24.0), "stall-4": (6.5, 29.0),
-    "stall-5": (13.0, 27.0), "stall-6": (15.5, 21.0), "stall-7": (2.5, 30.0),
+    "random-1": (3.0, 12.0), "random-2": (7.0, 13.5), "random-3": (11.0, 15.0), "random-4": (13.5, 12.5), "random-5": (15.0, 16.0),
+    "stall-1": (1.0, 22.0), "stall-2": (4.0, 25.0), "stall-3": (9.0, 23.5), "stall-4": (6.5, 27.0),
+    "stall-5": (12.5, 25.5), "stall-6": (14.5, 21.0), "stall-7": (2.5, 27.0),
 }
 
 
 def _name_for(index: int) -> str:
+    """Name of the maneuver at ``index``: the paper's campaign, then alternating stall-8, random-6, stall-9, ..."""
     if index < len(PAPER_CAMPAIGN):
         return PAPER_CAMPAIGN[index]
-    return f"random-{index - len(PAPER_CAMPAIGN) + 6}" if index % 2 else f"stall-{index - len(PAPER_CAMPAIGN) + 8}"
+    k = index - len(PAPER_CAMPAIGN)
+    return f"stall-{8 + k // 2}" if k % 2 == 0 else f"random-{6 + k // 2}"
 
 
 def campaign_programs(n: int, seed: int, stall_speed: float, controls: Sequence[str], trim_seconds: float = 3.0, duration: float = 25.0) -> list[ManeuverProgram]:
@@ -284,7 +290,7 @@ def _program(index, name, seed, Vs, controls, T0, T) -> ManeuverProgram:
                                roll_mode="plane")
 
     # random and stall maneuvers
-    beta_target, alpha_peak = _RANDOM_PLAN.get(name, (rng.uniform(0, 16), rng.uniform(10, 28)))
+    beta_target, alpha_peak = _RANDOM_PLAN.get(name, (rng.uniform(0, 15), rng.uniform(10, 26)))
     beta_target = max(0.0, beta_target + rng.uniform(-1.0, 1.0))
     alpha_peak = alpha_peak + rng.uniform(-1.5, 1.5)
     stall = name.startswith("stall")
@@ -305,7 +311,7 @@ def _program(index, name, seed, Vs, controls, T0, T) -> ManeuverProgram:
     hold = rng.uniform(5.0, 8.0) if stall else rng.uniform(2.5, 4.0)
     n_w = int(hold / 1.2)
     for k in range(n_w):
-        _ramp_to(a_t, a_v, t + (k + 1) * hold / n_w, alpha_peak + rng.uniform(-3.0, 3.0))
+        _ramp_to(a_t, a_v, t + (k + 1) * hold / n_w, alpha_peak + rng.uniform(-2.5, 2.5))
     t += hold
     rec = rng.uniform(4.0, 7.0)
     _ramp_to(a_t, a_v, t + 2.0, rec)

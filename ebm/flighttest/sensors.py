@@ -29,7 +29,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy import signal
 
-from ..aircraft import DEFAULT_SIGMA, Aircraft
+from ..aircraft import Aircraft
 from ..frames import euler_from_quat, quat_normalize
 
 __all__ = ["SensorModel", "Sensed", "draw_calibration", "true_signals", "presample_filter", "sense", "DEFAULT_RANGES"]
@@ -183,9 +183,7 @@ def _sigma(channel: str, aircraft: Aircraft, model: SensorModel) -> float:
     s = aircraft.sensors
     kind = _kind(channel, aircraft)
     base = {
-        "accelerometer": s.accelerometer_sigma,
-        "angular_accelerometer": DEFAULT_SIGMA["angular_accelerometer"] if s.angular_accelerometer_sigma is None
-        else s.angular_accelerometer_sigma,
+        "accelerometer": s.accelerometer_sigma, "angular_accelerometer": s.angular_accelerometer_sigma_or_default,
         "gyro": s.gyro_sigma, "airspeed": s.airspeed_sigma, "altimeter": s.altimeter_sigma,
         "control": model.control_sigma, "phi": model.attitude_sigma, "theta": model.attitude_sigma,
         "psi": model.attitude_sigma,
@@ -220,6 +218,8 @@ def sense(hist, true_aircraft: Aircraft, file_aircraft: Aircraft, calibration, m
     for k, clean in sampled.items():
         sigma = _sigma(k, file_aircraft, model)
         y = clean + rng.normal(0.0, 1.0, clean.shape) * sigma if sigma > 0 else clean.copy()
+        if k in ("phi", "psi"):  # angles that wrap: noise near +-pi wraps around instead of clipping
+            y = (y + np.pi) % (2.0 * np.pi) - np.pi
         lsb = 0.0
         if model.quantization_bits is not None:
             lo, hi = model.ranges[_kind(k, file_aircraft)]

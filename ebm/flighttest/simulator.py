@@ -60,10 +60,13 @@ class SimConfig:
         Time constant of the first-order control actuators [s].
     control_limits : mapping
         Deflection limits per control [rad]; controls not listed: +-30 deg.
+    renormalize_quaternion : bool
+        Renormalise the quaternion after every step (off only to measure the integrator's drift).
     """
 
     rate_hz: float = 100.0
     actuator_tau: float = 0.08
+    renormalize_quaternion: bool = True
     control_limits: Mapping[str, tuple[float, float]] = field(default_factory=lambda: DEFAULT_CONTROL_LIMITS)
 
     def __post_init__(self):
@@ -103,7 +106,10 @@ class TruthModel:
     def __init__(self, aircraft: Aircraft, aero: SeparatedFlowAero, effects: Sequence[Effect] = (), config: SimConfig = SimConfig(), g: float = G0):
         true = aircraft
         for e in effects:
-            true = e.true_aircraft(true)
+            try:
+                true = e.true_aircraft(true)
+            except ValueError as err:
+                raise ValueError(f"effect {e!r} makes an impossible airframe: {err}") from None
         self.file_aircraft = aircraft
         self.aircraft = true
         self.aero = aero
@@ -389,7 +395,8 @@ def simulate(model: TruthModel, programs, progress=None) -> list[SimHistory]:
         k3 = model.derivative(t + dt / 2, X + (dt / 2) * k2, cmd)
         k4 = model.derivative(t + dt, X + dt * k3, cmd)
         X = X + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        X[:, L.QUAT] /= np.linalg.norm(X[:, L.QUAT], axis=1, keepdims=True)
+        if model.config.renormalize_quaternion:
+            X[:, L.QUAT] /= np.linalg.norm(X[:, L.QUAT], axis=1, keepdims=True)
         if progress is not None:
             progress(k + 1, N)
     out = []

@@ -333,3 +333,83 @@ def test_logs_carry_the_sensors_the_aircraft_file_declares():
     assert not {"pdot", "qdot", "rdot"} & set(log.channels)
     assert log.vanes == ("alpha_r", "alpha_l", "beta_r", "alpha_boom")
     assert {"alpha_boom_scale", "alpha_boom_bias"} <= set(c.maneuvers[0].truth)
+
+
+def test_integrator_keeps_the_quaternion_normal_without_help():
+    """With renormalisation switched off, RK4 alone keeps |q| within 1e-9 of 1 over 28 s of a stall and the loop."""
+    from ebm.flighttest import SimConfig
+    from ebm.flighttest.maneuvers import campaign_programs
+    from ebm.flighttest.simulator import simulate
+
+    ac = builtin_aircraft()
+    model = TruthModel(ac, schweizer_2_32_aero(), config=SimConfig(renormalize_quaternion=False))
+    programs = [p for p in campaign_programs(16, 0, model.stall_speed(2200.0), ac.controls) if p.name in ("stall-3", "loop")]
+    for h in simulate(model, programs):
+        drift = np.max(np.abs(np.linalg.norm(h.X[:, h.layout.QUAT], axis=1) - 1.0))
+        assert 0.0 < drift < 1e-9, h.name
+
+
+def test_loop_with_gyroscopic_coupling_stays_in_its_plane():
+    """A loop of the Navion (engine angular momentum couples pitch into yaw) still passes +-90 deg pitch."""
+    from ebm.flighttest import TRUTH_AERO
+    from ebm.flighttest.maneuvers import campaign_programs
+    from ebm.flighttest.simulator import simulate
+    from ebm.frames import dcm_body_from_ned
+
+    ac = builtin_aircraft("navion")
+    model = TruthModel(ac, TRUTH_AERO["navion"]())
+    loop = [p for p in campaign_programs(16, 0, model.stall_speed(2200.0), ac.controls) if p.name == "loop"]
+    h = simulate(model, loop)[0]
+    C = dcm_body_from_ned(h.X[:, h.layout.QUAT])
+    assert C[:, 0, 2].min() < -0.99 and C[:, 0, 2].max() > 0.99  # nose straight up and straight down
+    e_ref = np.array([np.cos(loop[0].psi0 + np.pi / 2), np.sin(loop[0].psi0 + np.pi / 2), 0.0])
+    assert np.max(np.abs(C[:, 2, :] @ e_ref)) < 0.2  # wings stay level out of the loop plane
+
+
+def test_truth_forces_and_moments_follow_the_coefficients(unfiltered_campaign):
+    """Without effects the truth X..N equal Eq. (2) of the truth CX..Cn (independent of the simulator's inner form)."""
+    from ebm.dynamics import specific_forces_moments
+
+    ac = unfiltered_campaign.aircraft
+    for m in unfiltered_campaign.maneuvers:
+        T = m.truth
+        fm = specific_forces_moments(np.stack([T[c] for c in ("CX", "CY", "CZ", "Cl", "Cm", "Cn")], -1), T["qbar"], ac)
+        for j, name in enumerate(("X", "Y", "Z", "L", "M", "N")):
+            assert np.allclose(T[name], fm[:, j], rtol=1e-9, atol=1e-9), (m.name, name)
+
+
+def test_navion_truth_has_nelsons_derivatives_at_its_reference_condition():
+    """At CL = 0.41 the Navion truth gives Nelson's (Teper 1969) lateral rate derivatives."""
+    from ebm.flighttest import navion_aero
+
+    A = navion_aero()
+    assert float(A.coefficients(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).CL) == pytest.approx(0.41, abs=1e-3)
+    d = A.lateral_derivatives(0.0)
+    for name, value in {"Cl_p": -0.41, "Cl_r": 0.107, "Cn_p": -0.0575, "Cn_r": -0.125}.items():
+        assert float(d[name]) == pytest.approx(value, rel=1e-6)
+    clp_hat = _deriv(lambda p: A.coefficients(0.0, 0.0, p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).Cl, 0.0)
+    assert clp_hat == pytest.approx(-0.41, rel=1e-4)
+
+
+def test_an_effect_that_breaks_the_airframe_is_named():
+    """An effect strength that makes the inertia impossible is an error naming the effect and parameter."""
+    with pytest.raises(ValueError, match="effect ixz-error:dIxz=400 makes an impossible airframe.*Ixz"):
+        TruthModel(builtin_aircraft(), schweizer_2_32_aero(), [make_effect("ixz-error", dIxz=400.0)])
+
+
+def test_effects_can_add_log_channels():
+    """An effect's extra_channels land in the log (as extra channels with their unit) and in the truth."""
+    from ebm.flighttest import Effect
+
+    class Thrust(Effect):
+        name = "test-thrust"
+        acts_on = "inputs"
+        defaults = {"T": 50.0}
+
+        def extra_channels(self, t, truth, rng):
+            return {"thrust": (np.full(t.shape, self.params["T"]) + rng.normal(0, 1, t.shape), "N")}
+
+    c = simulate_campaign(n_maneuvers=1, maneuver_seconds=1.0, effects=[Thrust()])
+    log = c.maneuvers[0].log
+    assert log.extra_channels == ("thrust",) and log.units["thrust"] == "N"
+    assert abs(log["thrust"].mean() - 50.0) < 1.0 and np.array_equal(c.maneuvers[0].truth["thrust"], log["thrust"])

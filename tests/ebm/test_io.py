@@ -639,3 +639,26 @@ def test_trim_seconds_metadata_must_be_a_positive_number(tmp_path):
     refused(put(tmp_path, "# trim_seconds: -1\n" + VALID, "b.csv"), "trim_seconds", line=1)
     assert read_maneuver_log(put(tmp_path, "# trim_seconds: 2.5\n" + VALID, "c.csv")).trim_seconds == 2.5
     assert read_maneuver_log(put(tmp_path, VALID, "d.csv")).trim_seconds == 2.0  # the documented default
+
+
+def test_a_required_channel_that_is_mostly_empty_is_refused(tmp_path):
+    """A required channel with more than half of its cells empty is refused naming the column."""
+    cols = columns()
+    cols["V"] = ["", "", "30.0"]
+    refused(put(tmp_path, csv_of(cols)), "67%", "at most 50%", column="V")
+    cols["V"] = ["", "31.0", "30.0"]
+    assert np.isnan(read_maneuver_log(put(tmp_path, csv_of(cols), "ok.csv"))["V"][0])
+
+
+def test_an_oversized_field_is_a_clean_error(tmp_path):
+    """A binary-like blob in one giant field gives a LogError naming the file and line, not a csv error."""
+    refused(put(tmp_path, "t,ax\n0," + "A" * 200_000 + "\n"), "not a readable CSV file", line=2)
+
+
+def test_line_numbers_count_quoted_newlines(tmp_path):
+    """A quoted newline inside a text cell does not shift the line reported for a later error."""
+    cols = columns()
+    cols["note"] = ['"first\nsecond"', "b", "c"]
+    cols["t"] = ["0.0", "0.1", "0.1"]
+    text = csv_of(cols)
+    refused(put(tmp_path, text), "repeats", line=5, column="t")

@@ -85,3 +85,8 @@ def test_measurement_sigma_override_from_the_filter_section():
     raw["filter"] = {"measurement_sigma": {"q": 0.01}}
     model = Mm.measurement_model(aircraft_from_dict(raw), ["p", "q"])
     assert list(model.sigma) == [d.sensors.gyro_sigma, 0.01]
+
+
+def test_derived_alpha_dot_is_not_taken_for_a_vane():
+    """A log's extra 'alpha_dot' channel is no measurement and no undeclared vane."""
+    assert Mm.measurement_channels(builtin_aircraft(), ["alpha_dot", "alpha_r", "q"]) == ("q", "alpha_r")
