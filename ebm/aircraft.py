@@ -40,7 +40,7 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
+from .frozen import FrozenMap
 from typing import Any
 
 import numpy as np
@@ -71,7 +71,7 @@ TABLE1_BETA_EDGES_DEG: tuple[float, ...] = (0, 2, 5, 8, 12, 17)
 #: Default sensor noise standard deviations (SI) when a file gives none.
 #: The values are the placeholders of reference/aircraft.md ("Sensors") and the
 #: DESIGN.md example; Ref. 3 of the paper, which had the real ones, was not found.
-DEFAULT_SIGMA: Mapping[str, float] = MappingProxyType(
+DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
     {
         "accelerometer": 0.3 * 0.3048,  # 0.3 ft/s^2 [m/s^2]
         "angular_accelerometer": 0.05,  # [rad/s^2] DESIGN.md example
@@ -181,9 +181,9 @@ class Aircraft:
     aero_reference: tuple[float, float, float] = (0.0, 0.0, 0.0)
     engine_angular_momentum: tuple[float, float, float] = (0.0, 0.0, 0.0)
     controls: tuple[str, ...] = ("de", "da", "dr")
-    filter: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    filter: Mapping[str, Any] = field(default_factory=lambda: FrozenMap({}))
     subspaces: SubspaceConfig = SubspaceConfig()
-    notes: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    notes: Mapping[str, str] = field(default_factory=lambda: FrozenMap({}))
 
     @property
     def layout(self) -> StateLayout:
@@ -366,11 +366,11 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
     for key in ("initial_sigma", "process_noise"):
         if key in d:
             m = _keys(source, d[key], f"filter.{key}", layout.names)
-            out[key] = MappingProxyType({k: _number(source, v, f"filter.{key}.{k}", nonnegative=True) for k, v in m.items()})
+            out[key] = FrozenMap({k: _number(source, v, f"filter.{key}.{k}", nonnegative=True) for k, v in m.items()})
     if "measurement_sigma" in d:
         channels = ("ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V", *layout.vanes, "h")
         m = _keys(source, d["measurement_sigma"], "filter.measurement_sigma", channels)
-        out["measurement_sigma"] = MappingProxyType(
+        out["measurement_sigma"] = FrozenMap(
             {str(k): _number(source, v, f"filter.measurement_sigma.{k}", positive=True) for k, v in m.items()}
         )
     if "rk4_substeps" in d:
@@ -380,7 +380,7 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
         out["rk4_substeps"] = n
     if "trim_seconds" in d:
         out["trim_seconds"] = _number(source, d["trim_seconds"], "filter.trim_seconds", positive=True)
-    return MappingProxyType(out)
+    return FrozenMap(out)
 
 
 def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
@@ -451,7 +451,7 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
         engine_angular_momentum=_vector3(source, d.get("engine_angular_momentum", [0.0, 0.0, 0.0]), "engine_angular_momentum"),
         controls=tuple(controls),
         subspaces=_subspaces(source, d.get("subspaces", {})),
-        notes=MappingProxyType(dict(notes)),
+        notes=FrozenMap(dict(notes)),
         filter=_filter(source, d.get("filter", {}), layout),
     )
 

@@ -43,6 +43,7 @@ __all__ = [
     "jacobian",
     "angular_acceleration",
     "angular_acceleration_jacobian",
+    "specific_moments_from_rates",
     "specific_forces_moments",
     "coefficients_from_specific",
 ]
@@ -153,6 +154,32 @@ def angular_acceleration(x, params: DynamicsParams) -> np.ndarray:
         ],
         axis=-1,
     ) + omega @ c.gyro.T
+
+
+def specific_moments_from_rates(omega, omega_dot, params: DynamicsParams) -> np.ndarray:
+    """Invert the rotational part of Eq. (2): the L, M, N that give ``omega_dot`` at ``omega``.
+
+    Parameters
+    ----------
+    omega, omega_dot : ndarray, shape (..., 3)  [rad/s], [rad/s^2]
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Specific moments L, M, N [rad/s^2] in the sense of Eq. (2) for ``params``' inertia.
+    """
+    c = params.constants
+    omega = np.asarray(omega, dtype=float)
+    omega_dot = np.asarray(omega_dot, dtype=float)
+    p, q, r = np.moveaxis(omega, -1, 0)
+    rest = omega_dot - omega @ c.gyro.T
+    rhs_p = rest[..., 0] - c.C1 * p * q - c.C2 * q * r
+    rhs_r = rest[..., 2] - c.C8 * p * q - c.C9 * q * r
+    det = 1.0 - c.C4 * c.C11  # [[1, C4], [C11, 1]] (L, N) = (rhs_p, rhs_r)
+    L = (rhs_p - c.C4 * rhs_r) / det
+    N = (rhs_r - c.C11 * rhs_p) / det
+    M = rest[..., 1] - c.C5 * p * r - c.C6 * (r * r - p * p)
+    return np.stack([L, M, N], axis=-1)
 
 
 def angular_acceleration_jacobian(x, params: DynamicsParams) -> np.ndarray:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
+from .frozen import FrozenMap
 
 import numpy as np
 
@@ -107,9 +107,9 @@ class Maneuver:
     t: np.ndarray
     channels: Mapping[str, np.ndarray]
     units: Mapping[str, str]
-    metadata: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    metadata: Mapping[str, str] = field(default_factory=lambda: FrozenMap({}))
     comments: tuple[str, ...] = ()
-    text: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: MappingProxyType({}))
+    text: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: FrozenMap({}))
     source: str = ""
     column_order: tuple[str, ...] = ()
     control_names: tuple[str, ...] = BASE_CONTROLS
@@ -137,10 +137,10 @@ class Maneuver:
             if q is not None and self.units[k] != SI_UNIT[q]:
                 raise ValueError(f"{self.name}: canonical channel '{k}' must be stored in {SI_UNIT[q]}, got {self.units[k]}")
         object.__setattr__(self, "t", t)
-        object.__setattr__(self, "channels", MappingProxyType(chans))
-        object.__setattr__(self, "units", MappingProxyType({k: self.units[k] for k in chans}))
-        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
-        object.__setattr__(self, "text", MappingProxyType({k: tuple(v) for k, v in self.text.items()}))
+        object.__setattr__(self, "channels", FrozenMap(chans))
+        object.__setattr__(self, "units", FrozenMap({k: self.units[k] for k in chans}))
+        object.__setattr__(self, "metadata", FrozenMap(dict(self.metadata)))
+        object.__setattr__(self, "text", FrozenMap({k: tuple(v) for k, v in self.text.items()}))
         object.__setattr__(self, "control_names", tuple(self.control_names))
         order = [c for c in self.column_order if c in chans or c in self.text]
         order += [c for c in list(chans) + list(self.text) if c not in order]

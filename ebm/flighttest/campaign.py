@@ -10,13 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from types import MappingProxyType
+from ..frozen import FrozenMap
 
 import numpy as np
 
 from ..aircraft import Aircraft
 from ..builtin_aircraft import builtin_aircraft
-from ..dynamics import inertia_constants
+from ..dynamics import DynamicsParams, specific_moments_from_rates
 from ..frames import euler_from_quat
 from ..maneuver import ATTITUDE_CHANNELS, Maneuver, channel_quantity
 from ..measurements import measurement_channels
@@ -128,17 +128,8 @@ def truth_columns(hist: SimHistory, file_aircraft: Aircraft, calibration: Mappin
     X = hist.X
     a = hist.aux
     t = hist.t
-    c = inertia_constants(file_aircraft.inertia, file_aircraft.engine_angular_momentum)
-    p, q, r = X[:, L.RATES].T
     omega = X[:, L.RATES]
-    wd = a["omega_dot"]
-    gyro = omega @ c.gyro.T
-    rhs_p = wd[:, 0] - c.C1 * p * q - c.C2 * q * r - gyro[:, 0]
-    rhs_r = wd[:, 2] - c.C8 * p * q - c.C9 * q * r - gyro[:, 2]
-    det = 1.0 - c.C4 * c.C11
-    Ls = (rhs_p - c.C4 * rhs_r) / det
-    Ns = (rhs_r - c.C11 * rhs_p) / det
-    Ms = wd[:, 1] - c.C5 * p * r - c.C6 * (r * r - p * p) - gyro[:, 1]
+    Ls, Ms, Ns = specific_moments_from_rates(omega, a["omega_dot"], DynamicsParams.from_aircraft(file_aircraft)).T
     fm = {"X": a["f_cg"][:, 0], "Y": a["f_cg"][:, 1], "Z": a["f_cg"][:, 2], "L": Ls, "M": Ms, "N": Ns}
     cols: dict[str, np.ndarray] = {"t": t}
     units: dict[str, str] = {"t": "s"}
@@ -262,7 +253,7 @@ def simulate_campaign(
             column_order=tuple(order),
             control_names=aircraft.controls,
         )
-        out.append(SimulatedManeuver(prog, log, MappingProxyType(truth), MappingProxyType(units), MappingProxyType(cal),
+        out.append(SimulatedManeuver(prog, log, FrozenMap(truth), FrozenMap(units), FrozenMap(cal),
                                      sensed, hist.trim, hist if keep_history else None))
     return Campaign(aircraft, model.aircraft, aero, tuple(effects), sensors, sim, seed, Vs, tuple(out))
 

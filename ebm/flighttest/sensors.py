@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from math import radians
-from types import MappingProxyType
+from ..frozen import FrozenMap
 
 import numpy as np
 from scipy import signal
@@ -35,7 +35,7 @@ from ..frames import euler_from_quat, quat_normalize
 __all__ = ["SensorModel", "Sensed", "draw_calibration", "true_signals", "presample_filter", "sense", "DEFAULT_RANGES"]
 
 #: ADC full-scale range per channel kind (SI): the paper biased and amplified each sensor to its range.
-DEFAULT_RANGES: Mapping[str, tuple[float, float]] = MappingProxyType({
+DEFAULT_RANGES: Mapping[str, tuple[float, float]] = FrozenMap({
     "accelerometer": (-6.0 * 9.80665, 6.0 * 9.80665),
     "angular_accelerometer": (-10.0, 10.0),
     "gyro": (-2.5, 2.5),
@@ -60,7 +60,8 @@ class SensorModel:
     quantization_bits : ADC resolution (12); ``None`` for none.
     noise_scale : factor on the aircraft file's sensor sigmas (0 for noise-free logs).
     gyro_bias_sigma, vane_scale_sigma, vane_bias_sigma : spread of the random calibration
-        constants drawn per maneuver (estimated: 0.3 deg/s, 3 %, 0.5 deg).
+        constants drawn per maneuver (estimated: 0.1 deg/s, the residual of a pre-flight
+        calibration; 3 %; 0.5 deg).
     control_sigma : noise of the control-position transducers (0.05 deg).
     attitude_sigma : noise of the attitude reference (0.2 deg, reference/aircraft.md).
     log_attitude : write ``phi theta psi`` (an attitude reference used only to initialise).
@@ -72,7 +73,7 @@ class SensorModel:
     presample_cutoff_hz: float | None = 6.5
     quantization_bits: int | None = 12
     noise_scale: float = 1.0
-    gyro_bias_sigma: float = radians(0.3)
+    gyro_bias_sigma: float = radians(0.1)
     vane_scale_sigma: float = 0.03
     vane_bias_sigma: float = radians(0.5)
     control_sigma: float = radians(0.05)
@@ -230,7 +231,7 @@ def sense(hist, true_aircraft: Aircraft, file_aircraft: Aircraft, calibration, m
         lsbs[k] = lsb
         noise_sigma[k] = float(np.sqrt(sigma**2 + lsb**2 / 12.0))
     return Sensed(
-        t=t_sim[idx].copy(), channels=MappingProxyType(channels), clean=MappingProxyType(sampled),
-        noise_sigma=MappingProxyType(noise_sigma), lsb=MappingProxyType(lsbs), clipped=MappingProxyType(clipped),
+        t=t_sim[idx].copy(), channels=FrozenMap(channels), clean=FrozenMap(sampled),
+        noise_sigma=FrozenMap(noise_sigma), lsb=FrozenMap(lsbs), clipped=FrozenMap(clipped),
         sample_index=idx,
     )

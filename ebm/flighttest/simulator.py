@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from math import radians
-from types import MappingProxyType
+from ..frozen import FrozenMap
 
 import numpy as np
 from scipy import optimize
@@ -39,7 +39,7 @@ __all__ = ["SimConfig", "TruthModel", "Trim", "SimulationError", "DEFAULT_CONTRO
 
 #: Control deflection limits [rad] (estimated; reference/aircraft.md gives de -20..15 deg,
 #: widened to -25 deg so that post-stall trim near 28 deg alpha stays within reach).
-DEFAULT_CONTROL_LIMITS: Mapping[str, tuple[float, float]] = MappingProxyType(
+DEFAULT_CONTROL_LIMITS: Mapping[str, tuple[float, float]] = FrozenMap(
     {"de": (radians(-25.0), radians(15.0)), "da": (radians(-15.0), radians(15.0)), "dr": (radians(-25.0), radians(25.0))}
 )
 
@@ -404,7 +404,7 @@ def simulate(model: TruthModel, programs, progress=None) -> list[SimHistory]:
         n = n_steps[i] + 1
         out.append(SimHistory(
             name=p.name, t=t_grid[:n].copy(), X=Xh[:n, i].copy(),
-            aux=MappingProxyType({k: v[:n, i].copy() for k, v in auxh.items()}),
+            aux=FrozenMap({k: v[:n, i].copy() for k, v in auxh.items()}),
             cmd=cmdh[:n, i].copy(), trim=trims[i], layout=L,
         ))
     return out

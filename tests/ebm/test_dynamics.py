@@ -104,3 +104,13 @@ def test_specific_forces_and_moments_against_r_cross_f():
         paper_M = qbar[k] * S_ * c * C[k, 4] / I.Iyy + m * (fm[k, 0] * lz - fm[k, 2] * lx) / I.Iyy
         assert fm[k, 4] == pytest.approx(paper_M)
     assert np.allclose(D.coefficients_from_specific(fm, qbar, ac), C, atol=1e-12)
+
+
+def test_specific_moments_from_rates_inverts_eq2():
+    """L, M, N recovered from (omega, omega_dot) reproduce omega_dot through f, engine terms included."""
+    params = D.DynamicsParams.from_aircraft(_aircraft(H=(500.0, 20.0, 0.0)))
+    rng = np.random.default_rng(8)
+    x = np.stack([random_state(params.layout, rng) for _ in range(10)])
+    wdot = D.angular_acceleration(x, params)
+    LMN = D.specific_moments_from_rates(x[:, params.layout.RATES], wdot, params)
+    assert np.allclose(LMN, x[:, params.layout.MOMENTS], rtol=1e-12, atol=1e-10)

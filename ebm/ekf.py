@@ -1,0 +1,191 @@
+"""Continuous-discrete extended Kalman filter, Eqs. (19)-(26) of the paper.
+
+Between samples the state and the Riccati equation,
+
+    x_dot = f(x)                          (19)
+    P_dot = F P + P F^T + Q               (20),  F = df/dx at the estimate (21)
+
+are integrated by fourth-order Runge-Kutta with ``substeps`` steps per
+sample interval, together with the transition matrix ``Phi_dot = F Phi`` that
+the smoother needs.  At a sample the gain comes from a Cholesky solve (no
+explicit inverse),
+
+    D = H P(-) H^T + R,   K = P(-) H^T D^-1               (23), (29)
+    x(+) = x(-) + K (z - h(x(-)))                         (25)
+    P(+) = (I - K H) P(-) (I - K H)^T + K R K^T           (Joseph form of 26)
+
+and ``normalize`` (e.g. the quaternion renormalisation of Eq. 22) is applied
+to x(+).  A missing value (NaN) in a channel at a sample skips that channel
+there; a sample with every channel missing is a pure prediction.
+
+The filter is generic: :class:`EKFModel` holds the callbacks, and
+:mod:`ebm.estimation` builds the EBM model from the physics core.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg
+
+__all__ = ["EKFModel", "FilterResult", "ekf", "FilterError"]
+
+
+class FilterError(RuntimeError):
+    """The filter could not continue (non-finite state, innovation covariance not positive definite)."""
+
+
+@dataclass(frozen=True)
+class EKFModel:
+    """A continuous-time model with discrete measurements.
+
+    Attributes
+    ----------
+    f : callable ``f(x) -> (n,)``          state derivative, Eq. (19)
+    F : callable ``F(x) -> (n, n)``        its Jacobian, Eq. (21)
+    h : callable ``h(x) -> (m,)``          measurement model, Eq. (8)
+    H : callable ``H(x) -> (m, n)``        its Jacobian, Eq. (24)
+    Q : ndarray (n, n)                     process-noise spectral density [unit^2 / s]
+    R : ndarray (m, m)                     measurement-noise covariance [unit^2]
+    normalize : callable ``x -> x`` or None  applied after every update (Eq. 22)
+    substeps : int                         RK4 steps per sample interval
+    """
+
+    f: Callable[[np.ndarray], np.ndarray]
+    F: Callable[[np.ndarray], np.ndarray]
+    h: Callable[[np.ndarray], np.ndarray]
+    H: Callable[[np.ndarray], np.ndarray]
+    Q: np.ndarray
+    R: np.ndarray
+    normalize: Callable[[np.ndarray], np.ndarray] | None = None
+    substeps: int = 2
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Everything the filter computed, time first (N samples, n states, m channels).
+
+    Attributes
+    ----------
+    t : (N,)  [s]
+    x_prior, x_post : (N, n)         x_k(-), x_k(+)
+    P_prior, P_post : (N, n, n)      P_k(-), P_k(+)
+    Phi : (N, n, n)                  transition t_{k-1}(+) -> t_k(-); Phi[0] = I
+    innovation : (N, m)              z_k - h(x_k(-)); NaN where the channel was missing
+    D : (N, m, m)                    H P(-) H^T + R over all channels (Eq. 29)
+    H : (N, m, n)                    measurement Jacobian at x_k(-) (Eq. 24)
+    K : (N, n, m)                    gain; zero columns for missing channels (Eq. 23)
+    used : (N, m) bool               channels used in each update
+    HtDinv_dz : (N, n)               H^T D^-1 dz over the used channels (smoother, Eq. 33)
+    HtDinvH : (N, n, n)              H^T D^-1 H over the used channels (smoother, Eq. 34)
+    """
+
+    t: np.ndarray
+    x_prior: np.ndarray
+    x_post: np.ndarray
+    P_prior: np.ndarray
+    P_post: np.ndarray
+    Phi: np.ndarray
+    innovation: np.ndarray
+    D: np.ndarray
+    H: np.ndarray
+    K: np.ndarray
+    used: np.ndarray
+    HtDinv_dz: np.ndarray
+    HtDinvH: np.ndarray
+
+    @property
+    def innovation_sigma(self) -> np.ndarray:
+        """Predicted standard deviation of each innovation, sqrt(diag D), shape (N, m)."""
+        return np.sqrt(np.diagonal(self.D, axis1=1, axis2=2))
+
+
+def _propagate(model: EKFModel, x: np.ndarray, P: np.ndarray, dt: float):
+    """RK4 of x, P (Eq. 20) and Phi over one sample interval ``dt`` in ``model.substeps`` steps."""
+    n = x.size
+    Phi = np.eye(n)
+    Q = model.Q
+    h = dt / model.substeps
+
+    def rates(xs, Ps, Phis):
+        Fs = model.F(xs)
+        FP = Fs @ Ps
+        return model.f(xs), FP + FP.T + Q, Fs @ Phis
+
+    for _ in range(model.substeps):
+        k1 = rates(x, P, Phi)
+        k2 = rates(x + 0.5 * h * k1[0], P + 0.5 * h * k1[1], Phi + 0.5 * h * k1[2])
+        k3 = rates(x + 0.5 * h * k2[0], P + 0.5 * h * k2[1], Phi + 0.5 * h * k2[2])
+        k4 = rates(x + h * k3[0], P + h * k3[1], Phi + h * k3[2])
+        x = x + (h / 6.0) * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        P = P + (h / 6.0) * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        Phi = Phi + (h / 6.0) * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        P = 0.5 * (P + P.T)
+    return x, P, Phi
+
+
+def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> FilterResult:
+    """Run the filter over the samples ``z`` (N, m) at times ``t`` (N,), starting at ``t[0]`` from ``x0``, ``P0``.
+
+    ``x0``, ``P0`` are the prior at the first sample (x_0(-), P_0(-)).
+
+    Raises
+    ------
+    FilterError
+        The state or covariance became non-finite, or an innovation covariance
+        was not positive definite; the message gives the sample time.
+    """
+    t = np.asarray(t, dtype=float)
+    z = np.asarray(z, dtype=float)
+    N, m = z.shape
+    n = x0.size
+    if t.shape != (N,):
+        raise ValueError(f"t must have shape ({N},) like z's first axis, got {t.shape}")
+    if P0.shape != (n, n) or model.Q.shape != (n, n) or model.R.shape != (m, m):
+        raise ValueError(f"shapes: x0 ({n},), P0 {P0.shape}, Q {model.Q.shape}, R {model.R.shape}, z (N, {m})")
+    out = {
+        "x_prior": np.empty((N, n)), "x_post": np.empty((N, n)),
+        "P_prior": np.empty((N, n, n)), "P_post": np.empty((N, n, n)), "Phi": np.empty((N, n, n)),
+        "innovation": np.full((N, m), np.nan), "D": np.empty((N, m, m)), "H": np.empty((N, m, n)),
+        "K": np.zeros((N, n, m)), "used": np.zeros((N, m), bool),
+        "HtDinv_dz": np.zeros((N, n)), "HtDinvH": np.zeros((N, n, n)),
+    }
+    x, P = np.array(x0, dtype=float), np.array(P0, dtype=float)
+    I = np.eye(n)
+    R = model.R
+    for k in range(N):
+        if k == 0:
+            Phi = I.copy()
+        else:
+            x, P, Phi = _propagate(model, x, P, t[k] - t[k - 1])
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise FilterError(f"state or covariance is not finite at t = {t[k]:.3f} s")
+        out["x_prior"][k], out["P_prior"][k], out["Phi"][k] = x, P, Phi
+        Hk = model.H(x)
+        D_all = Hk @ P @ Hk.T + R
+        out["H"][k], out["D"][k] = Hk, D_all
+        used = np.isfinite(z[k])
+        out["used"][k] = used
+        if used.any():
+            Hu = Hk[used]
+            dz = z[k, used] - model.h(x)[used]
+            Du = D_all[np.ix_(used, used)]
+            try:
+                cho = linalg.cho_factor(Du, lower=True, check_finite=False)
+            except linalg.LinAlgError:
+                raise FilterError(f"innovation covariance is not positive definite at t = {t[k]:.3f} s") from None
+            Dinv_H = linalg.cho_solve(cho, Hu, check_finite=False)  # D^-1 H
+            K = (P @ Dinv_H.T)  # P H^T D^-1 (D, P symmetric), Eq. (23)
+            x = x + K @ dz  # Eq. (25)
+            IKH = I - K @ Hu
+            P = IKH @ P @ IKH.T + K @ R[np.ix_(used, used)] @ K.T  # Joseph form of Eq. (26)
+            P = 0.5 * (P + P.T)
+            if model.normalize is not None:
+                x = model.normalize(x)  # Eq. (22)
+            out["innovation"][k, used] = dz
+            out["K"][k][:, used] = K
+            out["HtDinv_dz"][k] = Dinv_H.T @ dz
+            out["HtDinvH"][k] = Hu.T @ Dinv_H
+        out["x_post"][k], out["P_post"][k] = x, P
+    return FilterResult(t=t, **out)

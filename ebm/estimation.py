@@ -1,0 +1,303 @@
+"""Step one of EBM: estimate the states, forces and moments of a maneuver (paper, "Aircraft State Estimation").
+
+``estimate(maneuver, aircraft)`` builds the 38-state model of :mod:`ebm.dynamics`
+and :mod:`ebm.measurements` for the sensors the log carries, takes the initial
+condition from the trim segment, runs the extended Kalman-Bucy filter
+(:mod:`ebm.ekf`) and the modified Bryson-Frazier smoother
+(:mod:`ebm.smoother`), and checks the filter's health (:mod:`ebm.health`).
+
+Initial condition (paper: "computed using the trim data preceding each
+maneuver"), from the means over the first ``trim_seconds`` (log metadata,
+else the aircraft file's ``filter.trim_seconds``, else 2 s):
+
+* u, v, w from the airspeed and the vanes: alpha = atan(w/u) and the vane
+  beta = atan(v/u), so u = V / sqrt(1 + tan^2 alpha + tan^2 beta);
+* p, q, r from the gyros;
+* attitude from ``phi theta psi`` when the log has them, else from the
+  direction of gravity in the accelerometers (in steady flight f = -g_b):
+  theta = asin(a_x / |a|), phi = atan2(-a_y, -a_z), psi = 0;
+* z from the altimeter;
+* X, Y, Z from the mean accelerations; L, M, N from the angular
+  accelerometers when present (inverting Eq. 2), else zero; their
+  derivatives zero;
+* calibration states zero.
+
+Tuning, fixed for all maneuvers as in the paper (:class:`Tuning`):
+
+* ``P0`` diagonal with the standard deviations of :data:`DEFAULT_INITIAL_SIGMA`;
+* ``R`` diagonal, the aircraft file's sensor sigmas squared;
+* ``Q`` diagonal.  The Gauss-Markov blocks get their noise on the second
+  derivative with spectral density ``sigma^2 dt (2 pi f_b)^6``: for a triple
+  integrator measured with noise sigma every dt this makes the filter's
+  bandwidth ``f_b`` (``force_bandwidth_hz``, ``moment_bandwidth_hz``); sigma is
+  the accelerometer's for X, Y, Z and the angular accelerometer's for L, M, N.
+  Kinetic and kinematic states get small densities for model error
+  (:data:`DEFAULT_MODEL_NOISE`); the calibrations none (random constants, Eq. 7).
+
+Every default can be overridden per state name in the aircraft file's
+``filter`` section (``initial_sigma``, ``process_noise``, ``rk4_substeps``,
+``trim_seconds``).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from .frozen import FrozenMap
+
+import numpy as np
+
+from . import dynamics, measurements
+from .aircraft import Aircraft
+from .ekf import EKFModel, FilterError, FilterResult, ekf
+from .frames import quat_from_euler
+from .health import Health, HealthConfig, assess
+from .maneuver import DEFAULT_TRIM_SECONDS, Maneuver
+from .smoother import SmootherResult, mbf_smoother
+from .states import GM_QUANTITIES, StateLayout
+
+__all__ = [
+    "Tuning", "SmoothedHistory", "EstimationError", "estimate", "initial_state", "tuning_for",
+    "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE",
+]
+
+#: Standard deviations of the diagonal P0 (SI), by state name or group.
+DEFAULT_INITIAL_SIGMA: Mapping[str, float] = FrozenMap({
+    "u": 1.0, "v": 1.0, "w": 1.0,  # [m/s]
+    "p": 0.01, "q": 0.01, "r": 0.01,  # [rad/s]
+    "q0": 0.02, "q1": 0.02, "q2": 0.02, "q3": 0.02,  # ~2 deg of attitude
+    "z": 5.0,  # [m]
+    "force": 0.5, "force_dot": 3.0, "force_ddot": 20.0,  # X, Y, Z [m/s^2], [m/s^3], [m/s^4]
+    "moment": 0.2, "moment_dot": 2.0, "moment_ddot": 10.0,  # L, M, N [rad/s^2], ...
+    "gyro_bias": 0.0035,  # [rad/s] 0.2 deg/s: rate gyros calibrated before flight
+    "vane_scale": 0.05,  # [-]
+    "vane_bias": 0.02,  # [rad]
+})
+
+#: Process-noise spectral densities of the non-Gauss-Markov states (model error), SI per second.
+DEFAULT_MODEL_NOISE: Mapping[str, float] = FrozenMap({
+    "u": 1e-3, "v": 1e-3, "w": 1e-3,
+    "p": 1e-6, "q": 1e-6, "r": 1e-6,
+    "q0": 1e-8, "q1": 1e-8, "q2": 1e-8, "q3": 1e-8,
+    "z": 1e-2,
+})
+
+
+class EstimationError(ValueError):
+    """A maneuver that cannot be estimated (wrong channels, too few samples, the filter failing numerically)."""
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """Filter tuning: P0 standard deviations and Q densities per state name, RK4 substeps, trim length.
+
+    ``force_bandwidth_hz`` and ``moment_bandwidth_hz`` set the Gauss-Markov noise (module docstring).
+    """
+
+    initial_sigma: Mapping[str, float] = field(default_factory=dict)
+    process_noise: Mapping[str, float] = field(default_factory=dict)
+    rk4_substeps: int = 2
+    trim_seconds: float | None = None
+    force_bandwidth_hz: float = 3.0
+    moment_bandwidth_hz: float = 3.0
+    health: HealthConfig = HealthConfig()
+
+
+def tuning_for(aircraft: Aircraft, **changes) -> Tuning:
+    """The default tuning with the aircraft file's ``filter`` overrides (and ``changes``) applied."""
+    f = aircraft.filter
+    t = Tuning(
+        initial_sigma=dict(f.get("initial_sigma", {})),
+        process_noise=dict(f.get("process_noise", {})),
+        rk4_substeps=int(f.get("rk4_substeps", Tuning.rk4_substeps)),
+        trim_seconds=f.get("trim_seconds"),
+    )
+    return replace(t, **changes)
+
+
+def _group(name: str) -> str:
+    if name in GM_QUANTITIES:
+        return "force" if name in "XYZ" else "moment"
+    for suffix in ("_ddot", "_dot"):
+        if name.endswith(suffix) and name[: -len(suffix)] in GM_QUANTITIES:
+            base = name[: -len(suffix)]
+            return ("force" if base in "XYZ" else "moment") + suffix
+    if name.startswith("b_"):
+        return "gyro_bias"
+    if name.endswith("_scale"):
+        return "vane_scale"
+    if name.endswith("_bias"):
+        return "vane_bias"
+    return name
+
+
+def _P0(layout: StateLayout, tuning: Tuning) -> np.ndarray:
+    sig = np.array([tuning.initial_sigma.get(n, DEFAULT_INITIAL_SIGMA.get(n, DEFAULT_INITIAL_SIGMA.get(_group(n), 0.0)))
+                    for n in layout.names])
+    return np.diag(sig**2)
+
+
+def _Q(layout: StateLayout, aircraft: Aircraft, tuning: Tuning, dt: float) -> np.ndarray:
+    s = aircraft.sensors
+    q = np.zeros(layout.n)
+    for i, n in enumerate(layout.names):
+        if n in tuning.process_noise:
+            q[i] = tuning.process_noise[n]
+        elif n in DEFAULT_MODEL_NOISE:
+            q[i] = DEFAULT_MODEL_NOISE[n]
+        elif _group(n) in ("force_ddot", "moment_ddot"):
+            force = _group(n) == "force_ddot"
+            sigma = s.accelerometer_sigma if force else s.angular_accelerometer_sigma_or_default
+            f_b = tuning.force_bandwidth_hz if force else tuning.moment_bandwidth_hz
+            q[i] = sigma**2 * dt * (2.0 * np.pi * f_b) ** 6
+    return np.diag(q)
+
+
+def _trim_mask(maneuver: Maneuver, tuning: Tuning) -> np.ndarray:
+    if "trim_seconds" in maneuver.metadata:
+        T = maneuver.trim_seconds
+    elif tuning.trim_seconds is not None:
+        T = tuning.trim_seconds
+    else:
+        T = DEFAULT_TRIM_SECONDS
+    mask = maneuver.t < maneuver.t[0] + T
+    mask[0] = True
+    return mask
+
+
+def initial_state(maneuver: Maneuver, aircraft: Aircraft, layout: StateLayout, tuning: Tuning = Tuning()) -> np.ndarray:
+    """The initial state from the trim segment (module docstring), in ``layout``."""
+    S = layout
+    trim = _trim_mask(maneuver, tuning)
+
+    def mean(ch):
+        v = maneuver[ch][trim]
+        return float(np.nanmean(v)) if np.isfinite(v).any() else float(np.nanmean(maneuver[ch]))
+
+    x = np.zeros(S.n)
+    vanes = aircraft.sensors.vanes
+    alpha = np.mean([mean(v.name) for v in vanes if v.kind == "alpha" and v.name in maneuver])
+    beta = np.mean([mean(v.name) for v in vanes if v.kind == "beta" and v.name in maneuver])
+    V = mean("V")
+    u = V / np.sqrt(1.0 + np.tan(alpha) ** 2 + np.tan(beta) ** 2)
+    x[S.VEL] = [u, u * np.tan(beta), u * np.tan(alpha)]
+    x[S.RATES] = [mean(c) for c in ("p", "q", "r")]
+    acc = np.array([mean(c) for c in ("ax", "ay", "az")])
+    if all(c in maneuver for c in ("phi", "theta", "psi")):
+        phi, theta = mean("phi"), mean("theta")
+        psi_samples = maneuver["psi"][trim]
+        psi = float(np.angle(np.nanmean(np.exp(1j * psi_samples))))
+    else:
+        g = np.linalg.norm(acc)
+        theta = float(np.arcsin(np.clip(acc[0] / g, -1.0, 1.0)))
+        phi = float(np.arctan2(-acc[1], -acc[2]))
+        psi = 0.0
+    x[S.QUAT] = quat_from_euler(phi, theta, psi)
+    x[S.ZPOS] = -mean("h")
+    x[S.FORCES] = acc
+    if all(c in maneuver for c in ("pdot", "qdot", "rdot")):
+        params = dynamics.DynamicsParams.from_aircraft(aircraft, layout)
+        x[S.MOMENTS] = dynamics.specific_moments_from_rates(x[S.RATES], [mean(c) for c in ("pdot", "qdot", "rdot")], params)
+    return x
+
+
+@dataclass(frozen=True)
+class SmoothedHistory:
+    """The estimates of one maneuver (time first).
+
+    Attributes
+    ----------
+    name : maneuver name
+    t : (N,) [s]
+    layout : the state layout (names of the columns of ``x``)
+    channels : the measurement channels used
+    x, sigma : (N, n)  smoothed states and standard deviations (MBF, Eqs. 35-36)
+    x_filter, sigma_filter : (N, n)  filtered states x_k(+) and standard deviations
+    innovation, innovation_sigma : (N, m)  z - h(x(-)) and sqrt(diag D)
+    health : the filter's health verdict
+    maneuver : the input log (controls, extra channels)
+    """
+
+    name: str
+    t: np.ndarray
+    layout: StateLayout
+    channels: tuple[str, ...]
+    x: np.ndarray
+    sigma: np.ndarray
+    x_filter: np.ndarray
+    sigma_filter: np.ndarray
+    innovation: np.ndarray
+    innovation_sigma: np.ndarray
+    health: Health
+    maneuver: Maneuver
+    filter_result: FilterResult | None = None
+    smoother_result: SmootherResult | None = None
+
+    def state(self, name: str) -> np.ndarray:
+        """Smoothed history of the state called ``name``, shape (N,)."""
+        return self.x[:, self.layout.index(name)]
+
+    @property
+    def calibration(self) -> dict[str, tuple[float, float]]:
+        """Smoothed calibration constants {name: (value, sigma)} (random constants: the same at every sample)."""
+        S = self.layout
+        idx = range(S.n)[S.CAL]
+        return {S.names[i]: (float(self.x[0, i]), float(self.sigma[0, i])) for i in idx}
+
+
+def _normalize_quaternion(layout: StateLayout):
+    qs = layout.QUAT
+
+    def normalize(x):
+        x = x.copy()
+        x[qs] /= np.linalg.norm(x[qs])  # Eq. (22)
+        return x
+
+    return normalize
+
+
+def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None, keep_filter: bool = False) -> SmoothedHistory:
+    """Filter and smooth one maneuver (module docstring).
+
+    Raises
+    ------
+    EstimationError
+        Too few samples, a vane the aircraft file does not declare, or a filter
+        that fails numerically (with the time).  A filter that runs but whose
+        innovations leave their bounds is not an error: ``health.diverged`` says so.
+    """
+    tuning = tuning_for(aircraft) if tuning is None else tuning
+    if maneuver.n < 3:
+        raise EstimationError(f"{maneuver.name}: {maneuver.n} samples; the filter needs at least 3")
+    try:
+        channels = measurements.measurement_channels(aircraft, maneuver.channels)
+    except ValueError as e:
+        raise EstimationError(f"{maneuver.name}: {e}") from None
+    layout = aircraft.layout
+    mm = measurements.measurement_model(aircraft, channels, layout)
+    dp = mm.dynamics
+    dt = float(np.median(np.diff(maneuver.t)))
+    model = EKFModel(
+        f=lambda x: dynamics.f(0.0, x, None, dp),
+        F=lambda x: dynamics.jacobian(0.0, x, None, dp),
+        h=lambda x: measurements.h(0.0, x, None, mm),
+        H=lambda x: measurements.jacobian(0.0, x, None, mm),
+        Q=_Q(layout, aircraft, tuning, dt),
+        R=np.diag(mm.sigma**2),
+        normalize=_normalize_quaternion(layout),
+        substeps=tuning.rk4_substeps,
+    )
+    x0 = initial_state(maneuver, aircraft, layout, tuning)
+    z = maneuver.stack(channels)
+    try:
+        fr = ekf(model, maneuver.t, z, x0, _P0(layout, tuning))
+    except FilterError as e:
+        raise EstimationError(f"{maneuver.name}: the filter failed: {e}") from None
+    sm = mbf_smoother(fr, model.normalize)
+    health = assess(fr, channels, tuning.health)
+    return SmoothedHistory(
+        name=maneuver.name, t=maneuver.t, layout=layout, channels=channels,
+        x=sm.x, sigma=sm.sigma, x_filter=fr.x_post,
+        sigma_filter=np.sqrt(np.diagonal(fr.P_post, axis1=1, axis2=2)),
+        innovation=fr.innovation, innovation_sigma=fr.innovation_sigma, health=health, maneuver=maneuver,
+        filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,
+    )
