@@ -25,6 +25,28 @@ aerodynamic models.  Units are SI inside; files say their units in brackets.
 
 commands:
   simulate   make a synthetic flight-test campaign (logs + truth) to try the method on
+  estimate   filter and smooth maneuver logs: states, forces, moments, sensor calibrations
+"""
+
+_ESTIMATE_DESCRIPTION = """\
+Step one of EBM: estimate the 38 states of each maneuver (velocities, rates,
+attitude quaternion, altitude, the specific forces and moments X Y Z L M N as
+third-order Gauss-Markov processes, gyro biases and vane calibrations) with an
+extended Kalman-Bucy filter and a modified Bryson-Frazier smoother.
+
+The initial condition comes from the trim segment at the start of each log
+('# trim_seconds:' metadata, default 2 s); the tuning is the same for every
+maneuver, from the aircraft file's sensor sigmas and its 'filter' section.
+
+Writes
+  OUT/smoothed/<maneuver>.csv     t, every state by name, sigma_<name>, alpha, beta, V
+  OUT/innovations/<maneuver>.csv  t, per channel the innovation and its predicted sigma
+and prints per maneuver: samples, innovation RMS per channel over its
+predicted sigma (1 for a consistent filter), the estimated sensor
+calibrations with their sigma, and the health verdict.  A maneuver whose
+innovations stay outside their chi-square bound for more than 2 s is reported
+as diverged (with the time and channel) and gets no smoothed file.  The exit
+status is 1 when any maneuver diverged or could not be read.
 """
 
 _SIMULATE_DESCRIPTION = """\
@@ -85,7 +107,70 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace the logs and truth of an earlier run in DIR")
     s.add_argument("--quiet", action="store_true", help="print only errors")
     s.set_defaults(func=_simulate)
+
+    e = sub.add_parser("estimate", help="filter and smooth maneuver logs", description=_ESTIMATE_DESCRIPTION, formatter_class=_Formatter)
+    e.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
+    e.add_argument("--aircraft", required=True, metavar="NAME|FILE",
+                   help=f"Aircraft file v1 (JSON) the logs belong to, or a built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)})")
+    e.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    e.add_argument("--force", action="store_true", help="replace smoothed and innovations files of an earlier run in DIR")
+    e.add_argument("--quiet", action="store_true", help="print only errors and diverged maneuvers")
+    e.set_defaults(func=_estimate)
     return parser
+
+
+def _log_paths(items) -> list[Path]:
+    paths: list[Path] = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(p.glob("*.csv"))
+            if not found:
+                raise _UsageError(f"{p}: a folder with no .csv logs")
+            paths.extend(found)
+        elif p.exists():
+            paths.append(p)
+        else:
+            raise _UsageError(f"{p}: no such file or folder")
+    return paths
+
+
+def _estimate(args) -> int:
+    from .estimation import EstimationError, estimate
+    from .io import LogError, read_maneuver_log, refuse_existing, resolve_aircraft, write_innovations, write_smoothed
+
+    aircraft = resolve_aircraft(args.aircraft)
+    paths = _log_paths(args.logs)
+    out = Path(args.out)
+    refuse_existing(out, ("smoothed", "innovations"), args.force)
+    say = (lambda *a: None) if args.quiet else print
+    failed = 0
+    for path in paths:
+        try:
+            m = read_maneuver_log(path, controls=aircraft.controls)
+            t0 = time.perf_counter()
+            sh = estimate(m, aircraft)
+        except (LogError, EstimationError) as err:
+            print(f"ebm estimate: {err}", file=sys.stderr)
+            failed += 1
+            continue
+        write_innovations(out / "innovations" / f"{sh.name}.csv", sh)
+        if sh.health.diverged:
+            print(f"{sh.name}: {sh.health.message}; no smoothed file written", file=sys.stderr)
+            failed += 1
+        else:
+            write_smoothed(out / "smoothed" / f"{sh.name}.csv", sh)
+        say(f"\n{sh.name}: {m.n} samples, {time.perf_counter() - t0:.1f} s; {sh.health.message}")
+        say("  innovation RMS / predicted sigma: "
+            + "  ".join(f"{c.channel} {c.rms_ratio:.2f}" for c in sh.health.channels))
+        cal = "  ".join(
+            f"{k} {v * (180 / np.pi) if not k.endswith('_scale') else v:+.3g}"
+            f"+-{s_ * (180 / np.pi) if not k.endswith('_scale') else s_:.2g}"
+            for k, (v, s_) in sh.calibration.items()
+        )
+        say(f"  calibrations (biases in deg or deg/s, scale factors as fractions): {cal}")
+    say(f"\n{len(paths) - failed} of {len(paths)} maneuvers smoothed; results in {out}")
+    return 1 if failed else 0
 
 
 def _simulate(args) -> int:
@@ -97,12 +182,13 @@ def _simulate(args) -> int:
         simulate_campaign,
     )
     from .flighttest.campaign import CAMPAIGN_ALTITUDE
-    from .io import resolve_aircraft, write_campaign
+    from .io import refuse_existing, resolve_aircraft, write_campaign
 
     if args.maneuvers < 1:
         raise _UsageError(f"--maneuvers {args.maneuvers}: need at least 1")
     if args.noise_scale < 0:
         raise _UsageError(f"--noise-scale {args.noise_scale}: must be >= 0")
+    refuse_existing(args.out, ("aircraft.json", "logs", "truth"), args.force)  # before minutes of work, not after
     aircraft = resolve_aircraft(args.aircraft)
     aero_name = args.aero or (args.aircraft if args.aircraft in BUILTIN_AIRCRAFT else "schweizer-2-32")
     effects = [parse_effect_spec(spec) for spec in args.effect]

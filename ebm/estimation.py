@@ -16,7 +16,8 @@ else the aircraft file's ``filter.trim_seconds``, else 2 s):
 * attitude from ``phi theta psi`` when the log has them, else from the
   direction of gravity in the accelerometers (in steady flight f = -g_b):
   theta = asin(a_x / |a|), phi = atan2(-a_y, -a_z), psi = 0;
-* z from the altimeter;
+* z from the altimeter (the straight line through the trim samples, at the
+  first sample: a glider descends through its trim segment);
 * X, Y, Z from the mean accelerations; L, M, N from the angular
   accelerometers when present (inverting Eq. 2), else zero; their
   derivatives zero;
@@ -98,7 +99,7 @@ class Tuning:
     rk4_substeps: int = 2
     trim_seconds: float | None = None
     force_bandwidth_hz: float = 3.0
-    moment_bandwidth_hz: float = 3.0
+    moment_bandwidth_hz: float = 4.0
     health: HealthConfig = HealthConfig()
 
 
@@ -164,6 +165,15 @@ def _trim_mask(maneuver: Maneuver, tuning: Tuning) -> np.ndarray:
     return mask
 
 
+def _value_at_start(t: np.ndarray, y: np.ndarray) -> float:
+    """The straight line through the finite samples, at t[0] (a glide descends through its trim segment)."""
+    ok = np.isfinite(y)
+    if ok.sum() < 3:
+        return float(np.nanmean(y))
+    slope, intercept = np.polyfit(t[ok] - t[0], y[ok], 1)
+    return float(intercept)
+
+
 def initial_state(maneuver: Maneuver, aircraft: Aircraft, layout: StateLayout, tuning: Tuning = Tuning()) -> np.ndarray:
     """The initial state from the trim segment (module docstring), in ``layout``."""
     S = layout
@@ -192,7 +202,7 @@ def initial_state(maneuver: Maneuver, aircraft: Aircraft, layout: StateLayout, t
         phi = float(np.arctan2(-acc[1], -acc[2]))
         psi = 0.0
     x[S.QUAT] = quat_from_euler(phi, theta, psi)
-    x[S.ZPOS] = -mean("h")
+    x[S.ZPOS] = -_value_at_start(maneuver.t[trim], maneuver["h"][trim])
     x[S.FORCES] = acc
     if all(c in maneuver for c in ("pdot", "qdot", "rdot")):
         params = dynamics.DynamicsParams.from_aircraft(aircraft, layout)

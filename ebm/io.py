@@ -53,6 +53,9 @@ __all__ = [
     "write_json",
     "write_table",
     "write_campaign",
+    "write_smoothed",
+    "write_innovations",
+    "refuse_existing",
     "OutputExistsError",
 ]
 
@@ -498,11 +501,7 @@ def write_campaign(out_dir: str | os.PathLike, campaign, force: bool = False) ->
         ``out_dir`` already holds an ``aircraft.json``, ``logs`` or ``truth`` and ``force`` is false.
     """
     out = Path(out_dir)
-    existing = [p for p in (out / "aircraft.json", out / "logs", out / "truth") if p.exists()]
-    if existing and not force:
-        raise OutputExistsError(
-            f"{out}: already holds {', '.join(p.name for p in existing)}; choose another --out or pass --force to replace them"
-        )
+    refuse_existing(out, ("aircraft.json", "logs", "truth"), force)
     if force:
         for sub in ("logs", "truth"):
             d = out / sub
@@ -528,3 +527,58 @@ def write_campaign(out_dir: str | os.PathLike, campaign, force: bool = False) ->
         summary["true_aircraft"] = aircraft_to_dict(campaign.true_aircraft)
     written["truth"].append(write_json(out / "truth" / "campaign.json", summary))
     return written
+
+
+# ---------------------------------------------------------------------------
+# estimation results
+
+
+def write_smoothed(path: str | os.PathLike, sh) -> Path:
+    """``smoothed/<maneuver>.csv``: t, every state by name, ``sigma_<name>``, and the derived alpha, beta, V.
+
+    alpha = atan2(w, u) and beta = asin(v / V) (the usual definition) from the
+    smoothed body velocity relative to the air; V = |(u, v, w)|.
+    """
+    from .states import state_unit
+
+    cols: dict[str, np.ndarray] = {"t": sh.t}
+    units: dict[str, str] = {"t": "s"}
+    for i, name in enumerate(sh.layout.names):
+        cols[name] = sh.x[:, i]
+        units[name] = state_unit(name)
+    for i, name in enumerate(sh.layout.names):
+        cols[f"sigma_{name}"] = sh.sigma[:, i]
+        units[f"sigma_{name}"] = state_unit(name)
+    u, v, w = sh.x[:, sh.layout.VEL].T
+    V = np.sqrt(u * u + v * v + w * w)
+    for name, values, unit in (("alpha", np.arctan2(w, u), "rad"), ("beta", np.arcsin(np.clip(v / V, -1, 1)), "rad"), ("V", V, "m/s")):
+        cols[name] = values
+        units[name] = unit
+    meta = {"maneuver": sh.name, "content": "smoothed estimates (modified Bryson-Frazier) and their standard deviations",
+            "health": sh.health.message}
+    return write_table(path, cols, units, metadata=meta)
+
+
+def write_innovations(path: str | os.PathLike, sh) -> Path:
+    """``innovations/<maneuver>.csv``: t, then per channel the innovation ``<ch>`` and its predicted ``sigma_<ch>``."""
+    from .maneuver import channel_quantity
+
+    cols: dict[str, np.ndarray] = {"t": sh.t}
+    units: dict[str, str] = {"t": "s"}
+    for j, ch in enumerate(sh.channels):
+        unit = SI_UNIT[channel_quantity(ch)]
+        cols[ch], units[ch] = sh.innovation[:, j], unit
+        cols[f"sigma_{ch}"], units[f"sigma_{ch}"] = sh.innovation_sigma[:, j], unit
+    meta = {"maneuver": sh.name, "content": "filter innovations z - h(x(-)) and their predicted standard deviations",
+            "health": sh.health.message}
+    return write_table(path, cols, units, metadata=meta)
+
+
+def refuse_existing(out_dir: str | os.PathLike, names, force: bool) -> None:
+    """Refuse (OutputExistsError) when ``out_dir`` holds any of ``names`` and ``force`` is false."""
+    out = Path(out_dir)
+    existing = [n for n in names if (out / n).exists()]
+    if existing and not force:
+        raise OutputExistsError(
+            f"{out}: already holds {', '.join(existing)}; choose another --out or pass --force to replace them"
+        )

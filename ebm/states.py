@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["StateLayout", "S", "GM_QUANTITIES", "PAPER_VANES", "FORCE_QUANTITIES", "MOMENT_QUANTITIES"]
+__all__ = ["StateLayout", "TruthLayout", "S", "GM_QUANTITIES", "PAPER_VANES", "FORCE_QUANTITIES", "MOMENT_QUANTITIES", "state_unit"]
 
 #: The six specific forces and moments modelled as Gauss-Markov processes (Eq. 6).
 GM_QUANTITIES: tuple[str, ...] = ("X", "Y", "Z", "L", "M", "N")
@@ -171,3 +171,20 @@ class TruthLayout:
     def control_index(self, control: str) -> int:
         """Index of the actuator state of ``control``."""
         return 13 + self.controls.index(control)
+
+
+def state_unit(name: str) -> str:
+    """SI unit of an estimation state, by name (``'-'`` for the quaternion, scale factors and unknown augmented states)."""
+    base = {"u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s", "z": "m",
+            "q0": "-", "q1": "-", "q2": "-", "q3": "-", "b_p": "rad/s", "b_q": "rad/s", "b_r": "rad/s"}
+    if name in base:
+        return base[name]
+    for qty in GM_QUANTITIES:
+        for suffix, power in (("", 2), ("_dot", 3), ("_ddot", 4)):
+            if name == qty + suffix:
+                return ("m" if qty in FORCE_QUANTITIES else "rad") + f"/s^{power}"
+    if name.endswith("_scale"):
+        return "-"
+    if name.endswith("_bias"):
+        return "rad"
+    return "-"

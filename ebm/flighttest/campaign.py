@@ -25,10 +25,10 @@ from ..units import SI_UNIT
 from .aero import TRUTH_AERO, SeparatedFlowAero
 from .effects import Effect
 from .maneuvers import ManeuverProgram, campaign_programs
-from .sensors import Sensed, SensorModel, draw_calibration, sense
+from .sensors import Sensed, SensorModel, draw_calibration, presample_filter, sense
 from .simulator import SimConfig, SimHistory, Trim, TruthModel, simulate
 
-__all__ = ["Campaign", "SimulatedManeuver", "simulate_campaign", "truth_table", "truth_columns", "DEFAULT_MANEUVERS", "CAMPAIGN_ALTITUDE"]
+__all__ = ["Campaign", "SimulatedManeuver", "simulate_campaign", "truth_table", "truth_columns", "presampled_truth", "DEFAULT_MANEUVERS", "CAMPAIGN_ALTITUDE"]
 
 #: The paper's 15 maneuvers and the all-attitude loop.
 DEFAULT_MANEUVERS = 16
@@ -178,6 +178,29 @@ def truth_columns(hist: SimHistory, file_aircraft: Aircraft, calibration: Mappin
     for k, n in enumerate(L.names[L.EXTRA]):
         add(n, X[:, L.EXTRA][:, k], "-")
     return cols, units
+
+
+def presampled_truth(campaign: Campaign, maneuver: SimulatedManeuver) -> dict:
+    """The truth as the instrumentation sees it: every truth column through the presampling filter, at the samples.
+
+    The data system filters every channel identically (6.5 Hz Bessel, about
+    25 ms of delay), so the states an estimator can recover from the log are
+    those of the filtered motion; this is the reference to judge it against.
+    The quaternion is filtered component-wise and renormalised.  Needs the
+    simulation-rate history (``simulate_campaign(..., keep_history=True)``).
+    """
+    if maneuver.history is None:
+        raise ValueError(f"{maneuver.name}: simulated without keep_history=True; the simulation-rate truth is needed")
+    cutoff = campaign.sensors.presample_cutoff_hz
+    cols, _ = truth_columns(maneuver.history, campaign.aircraft, maneuver.calibration)
+    idx = maneuver.sensed.sample_index
+    t = maneuver.history.t
+    out = {k: (presample_filter(t, v, cutoff) if cutoff else v)[idx] for k, v in cols.items()}
+    q = np.stack([out[f"q{k}"] for k in range(4)], axis=-1)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    for k in range(4):
+        out[f"q{k}"] = q[:, k]
+    return out
 
 
 def simulate_campaign(

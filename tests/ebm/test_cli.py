@@ -105,3 +105,54 @@ def test_no_command_prints_help(capsys):
     """`ebm` alone prints the help and exits with status 2."""
     assert main([]) == 2
     assert "commands:" in capsys.readouterr().out
+
+
+def test_estimate_writes_smoothed_and_innovations(simulated, tmp_path, capsys):
+    """`ebm estimate` on simulated logs: smoothed/ and innovations/ per maneuver, the printed summary, exit 0."""
+    out, _ = simulated
+    res = tmp_path / "est"
+    code = main(["estimate", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res)])
+    text = capsys.readouterr().out
+    assert code == 0
+    for name in ("01-elevator-pumping", "02-dutch-roll"):
+        sm = read_truth(res / "smoothed" / f"{name}.csv")
+        assert {"t", "u", "q0", "X", "N_ddot", "b_r", "beta_r_bias", "sigma_M", "alpha", "beta", "V"} <= set(sm)
+        assert np.all(sm["sigma_M"] > 0) and len(sm["t"]) == 561
+        inn = read_truth(res / "innovations" / f"{name}.csv")
+        assert {"ax", "sigma_ax", "alpha_r", "sigma_h"} <= set(inn)
+        assert f"{name}: 561 samples" in text
+    assert "innovation RMS / predicted sigma" in text and "calibrations" in text and "healthy" in text
+    assert "2 of 2 maneuvers smoothed" in text
+
+
+def test_estimate_reports_a_diverged_log_and_exits_1(simulated, tmp_path, capsys):
+    """A log with sign-swapped alpha vanes: a one-line diverged report, no smoothed file, exit status 1."""
+    out, _ = simulated
+    src = (out / "logs" / "02-dutch-roll.csv").read_text().splitlines()
+    header = src[[i for i, l in enumerate(src) if not l.startswith("#")][0]].split(",")
+    cols = [j for j, h in enumerate(header) if h.startswith("alpha_")]
+    rows = []
+    for line in src:
+        if line.startswith("#") or line.startswith("t "):
+            rows.append(line)
+            continue
+        cells = line.split(",")
+        for j in cols:
+            cells[j] = repr(-float(cells[j]))
+        rows.append(",".join(cells))
+    bad = tmp_path / "swapped.csv"
+    bad.write_text("\n".join(rows) + "\n")
+    res = tmp_path / "est"
+    code = main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "diverged" in err and "no smoothed file" in err
+    assert not (res / "smoothed").exists() and (res / "innovations" / "02-dutch-roll.csv").exists()
+
+
+def test_estimate_refuses_an_unreadable_log_cleanly(tmp_path, capsys):
+    """A broken log is one error line naming the file; the exit status is 1."""
+    bad = tmp_path / "broken.csv"
+    bad.write_text("t;ax;ay\n0;1;2\n")
+    code = main(["estimate", "--aircraft", "schweizer-2-32", str(bad), "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "broken.csv" in err and "semicolons" in err and "Traceback" not in err

@@ -1,0 +1,158 @@
+"""Estimation on the synthetic Schweizer 2-32 campaign: truth recovery, all attitudes, robustness, initial condition.
+
+Truth is the simulator's, seen through the same presampling filter the logs went through
+(``presampled_truth``): that is the motion the data describe.
+"""
+import numpy as np
+import pytest
+
+from ebm.estimation import DEFAULT_INITIAL_SIGMA, estimate, initial_state, tuning_for
+from ebm.flighttest.campaign import presampled_truth
+from ebm.frames import dcm_body_from_ned, euler_from_quat
+from ebm.maneuver import Maneuver
+
+FM = ("X", "Y", "Z", "L", "M", "N")
+
+
+@pytest.fixture(scope="module")
+def estimated(default_campaign):
+    """Every maneuver of the default campaign filtered and smoothed with the default tuning, and its truth."""
+    c = default_campaign
+    return [(m, estimate(m.log, c.aircraft), presampled_truth(c, m)) for m in c.maneuvers]
+
+
+def _tilt_deg(q_est, q_true):
+    """Angle between the estimated and true gravity directions in body axes (roll and pitch error) [deg]."""
+    a = dcm_body_from_ned(q_est)[:, :, 2]
+    b = dcm_body_from_ned(q_true)[:, :, 2]
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0)))
+
+
+def test_no_maneuver_diverges(estimated):
+    """All 16 maneuvers (stalls and the loop included) are healthy, with innovations near their predicted size."""
+    for m, sh, _ in estimated:
+        assert not sh.health.diverged, (m.name, sh.health.message)
+        for ch in sh.health.channels:
+            assert 0.6 < ch.rms_ratio < 1.5, (m.name, ch.channel, ch.rms_ratio)
+
+
+def test_smoothing_beats_filtering_on_forces_and_moments(estimated):
+    """For every maneuver and each of X, Y, Z, L, M, N the smoothed RMS error is below the filtered one."""
+    for m, sh, truth in estimated:
+        for q in FM:
+            i = sh.layout.index(q)
+            rms_s = np.sqrt(np.mean((sh.x[:, i] - truth[q]) ** 2))
+            rms_f = np.sqrt(np.mean((sh.x_filter[:, i] - truth[q]) ** 2))
+            assert rms_s < rms_f, (m.name, q, rms_s, rms_f)
+
+
+def test_smoothed_forces_and_moments_lie_within_3_sigma(estimated):
+    """At least 95 % of the smoothed samples of each of X..N lie within 3 sigma of the truth, in every maneuver."""
+    for m, sh, truth in estimated:
+        for q in FM:
+            i = sh.layout.index(q)
+            inside = np.abs(sh.x[:, i] - truth[q]) < 3.0 * sh.sigma[:, i]
+            assert inside.mean() >= 0.95, (m.name, q, inside.mean())
+
+
+def test_calibrations_are_recovered_within_3_sigma(estimated):
+    """Gyro biases, vane scale factors and vane biases: |estimate - truth| < 3 sigma, and sharper than the prior."""
+    for m, sh, _ in estimated:
+        for name, (value, sigma) in sh.calibration.items():
+            assert abs(value - m.calibration[name]) < 3.0 * sigma, (m.name, name, value, m.calibration[name], sigma)
+            group = "gyro_bias" if name.startswith("b_") else ("vane_scale" if name.endswith("_scale") else "vane_bias")
+            assert sigma < DEFAULT_INITIAL_SIGMA[group], (m.name, name)
+
+
+def test_attitude_is_recovered(estimated):
+    """Roll-pitch (tilt) error: below 0.5 deg RMS over the campaign and in 15 of 16 maneuvers, below 1 deg in all.
+
+    Without a heading or attitude reference a yaw-gyro bias and a bank angle trade against each
+    other in straight flight (g dphi = V db_r); the Dutch roll, at 42 m/s with a 0.2 deg/s bias
+    draw, is where that shows. Heading is unobservable with these sensors and is not judged.
+    """
+    tilts = []
+    for m, sh, truth in estimated:
+        q_true = np.stack([truth[f"q{k}"] for k in range(4)], axis=-1)
+        tilt = _tilt_deg(sh.x[:, sh.layout.QUAT], q_true)
+        tilts.append(np.sqrt(np.mean(tilt**2)))
+    tilts = np.array(tilts)
+    assert np.sqrt(np.mean(tilts**2)) < 0.5
+    assert np.sum(tilts < 0.5) >= 15 and tilts.max() < 1.0, tilts.round(2)
+
+
+def test_the_loop_is_estimated_like_the_others(estimated):
+    """Through +-90 deg pitch the quaternion model keeps its accuracy: force/moment errors like the median maneuver's."""
+    loop = [e for e in estimated if e[0].program.name == "loop"][0]
+    m, sh, truth = loop
+    theta_true = euler_from_quat(np.stack([truth[f"q{k}"] for k in range(4)], axis=-1))[1]
+    assert np.degrees(np.abs(theta_true)).max() > 85.0
+    rms = {q: np.sqrt(np.mean((sh.x[:, sh.layout.index(q)] - truth[q]) ** 2)) for q in FM}
+    for q in FM:
+        others = [np.sqrt(np.mean((s.x[:, s.layout.index(q)] - t[q]) ** 2)) for mm, s, t in estimated if mm is not m]
+        assert rms[q] < 2.0 * np.median(others), (q, rms[q], np.median(others))
+
+
+def _with(log, **channels):
+    ch = dict(log.channels)
+    ch.update(channels)
+    return Maneuver(log.name, log.t, ch, log.units, log.metadata, column_order=log.column_order)
+
+
+def test_missing_samples_in_one_channel_are_skipped(default_campaign, estimated):
+    """5 % of the pitch-gyro samples missing: smoothed without error, and nearly as well."""
+    m, full, truth = estimated[4]
+    q = m.log["q"].copy()
+    q[np.random.default_rng(0).random(q.size) < 0.05] = np.nan
+    sh = estimate(_with(m.log, q=q), default_campaign.aircraft)
+    assert not sh.health.diverged and np.all(np.isfinite(sh.x))
+    i = sh.layout.index("M")
+    assert np.sqrt(np.mean((sh.x[:, i] - truth["M"]) ** 2)) < 1.3 * np.sqrt(np.mean((full.x[:, i] - truth["M"]) ** 2))
+    assert sh.health.channel_health("q").samples == np.isfinite(q).sum()
+
+
+def test_swapped_vane_signs_are_reported_as_diverged(default_campaign):
+    """A log whose alpha vanes are wired with the wrong sign is reported diverged, naming the time and a channel."""
+    m = default_campaign.maneuvers[4]
+    sh = estimate(_with(m.log, alpha_r=-m.log["alpha_r"], alpha_l=-m.log["alpha_l"]), default_campaign.aircraft)
+    assert sh.health.diverged
+    assert sh.health.channel in sh.channels and 0.0 <= sh.health.time <= m.log.t[-1]
+    assert "diverged" in sh.health.message and f"{sh.health.time:.2f}" in sh.health.message
+
+
+def test_initial_condition_from_the_trim_segment(default_campaign):
+    """Velocities, rates, attitude, altitude and forces at t0 from the trim means; with and without attitude channels."""
+    c = default_campaign
+    m = c.maneuvers[4]
+    S = c.aircraft.layout
+    x0 = initial_state(m.log, c.aircraft, S)
+    T = {k: v[0] for k, v in m.truth.items()}
+    assert np.allclose(x0[S.VEL], [T["u"], T["v"], T["w"]], atol=0.5)  # vane biases of ~0.5 deg
+    assert np.allclose(x0[S.RATES], [T["b_p"], T["b_q"], T["b_r"]], atol=0.003)  # gyro biases, motion is zero
+    assert abs(x0[S.ZPOS] - T["z"]) < 1.0
+    assert np.allclose(x0[S.FORCES], [T["X"], T["Y"], T["Z"]], atol=0.05)
+    q_true = np.array([[T[f"q{k}"] for k in range(4)]])
+    assert _tilt_deg(x0[None, S.QUAT], q_true)[0] < 0.2  # from phi, theta, psi
+    no_att = Maneuver(m.log.name, m.log.t, {k: v for k, v in m.log.channels.items() if k not in ("phi", "theta", "psi")},
+                      m.log.units, m.log.metadata)
+    x1 = initial_state(no_att, c.aircraft, S)
+    assert _tilt_deg(x1[None, S.QUAT], q_true)[0] < 0.3  # from the gravity direction in the accelerometers
+
+
+def test_tuning_overrides_from_the_aircraft_file():
+    """filter.initial_sigma / process_noise / rk4_substeps of the aircraft file reach the filter's tuning."""
+    from ebm.aircraft import aircraft_from_dict, aircraft_to_dict
+    from ebm.builtin_aircraft import builtin_aircraft
+    from ebm.estimation import _P0, _Q
+
+    d = aircraft_to_dict(builtin_aircraft())
+    d["filter"] = {"initial_sigma": {"u": 2.5}, "process_noise": {"M_ddot": 123.0}, "rk4_substeps": 5}
+    ac = aircraft_from_dict(d)
+    t = tuning_for(ac)
+    S = ac.layout
+    assert t.rk4_substeps == 5
+    assert _P0(S, t)[S.index("u"), S.index("u")] == pytest.approx(2.5**2)
+    assert _Q(S, ac, t, 0.05)[S.index("M_ddot"), S.index("M_ddot")] == 123.0
+    # the derived default: sigma^2 dt (2 pi f_b)^6 for the force states
+    q = _Q(S, ac, t, 0.05)[S.index("X_ddot"), S.index("X_ddot")]
+    assert q == pytest.approx(ac.sensors.accelerometer_sigma**2 * 0.05 * (2 * np.pi * t.force_bandwidth_hz) ** 6)
