@@ -25,6 +25,8 @@ from the centre of mass)::
       vanes                   {alpha_<id>|beta_<id>: {kind: alpha|beta, position (3,), sigma [rad]}},
                               at least one alpha and one beta vane
       altimeter               {sigma [m]}                  optional
+      attitude                {sigma [rad]}                optional (extension): noise of the
+                              phi/theta/psi attitude reference, when the filter uses it
     filter                    optional tuning overrides, see :data:`FILTER_KEYS`
     subspaces                 {alpha_edges_deg, beta_edges_deg, fold_sideslip}, default Table 1
     version                   optional, must be 1 (extension: lets a file say its format)
@@ -79,6 +81,7 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
         "airspeed": 0.5 * 0.3048,  # 0.5 ft/s [m/s]
         "vane": math.radians(0.25),  # 0.25 deg [rad]
         "altimeter": 1.0,  # [m] DESIGN.md example
+        "attitude": math.radians(0.2),  # 0.2 deg [rad] (reference/aircraft.md sigma_attitude)
     }
 )
 
@@ -86,8 +89,11 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
 #: ``initial_sigma`` {state: sigma} and ``process_noise`` {state: spectral density}
 #: override the defaults per state name, ``measurement_sigma`` {channel: sigma}
 #: overrides a sensor's sigma, ``rk4_substeps`` (int >= 1) sets the propagation
-#: substeps per sample, ``trim_seconds`` (> 0) the default trim segment length.
-FILTER_KEYS: tuple[str, ...] = ("initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds")
+#: substeps per sample, ``trim_seconds`` (> 0) the default trim segment length,
+#: ``use_attitude_reference`` (bool, default false) makes the filter measure phi, theta, psi.
+FILTER_KEYS: tuple[str, ...] = (
+    "initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds", "use_attitude_reference",
+)
 
 _CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
 
@@ -139,6 +145,7 @@ class Sensors:
     gyro_sigma: float = DEFAULT_SIGMA["gyro"]
     airspeed_sigma: float = DEFAULT_SIGMA["airspeed"]
     altimeter_sigma: float = DEFAULT_SIGMA["altimeter"]
+    attitude_sigma: float = DEFAULT_SIGMA["attitude"]
 
     @property
     def angular_accelerometer_sigma_or_default(self) -> float:
@@ -296,7 +303,7 @@ def _sensors(source: str, d: Any) -> Sensors:
         source,
         d,
         "sensors",
-        ("accelerometer", "angular_accelerometer", "gyro", "airspeed", "vanes", "altimeter"),
+        ("accelerometer", "angular_accelerometer", "gyro", "airspeed", "vanes", "altimeter", "attitude"),
         ("accelerometer", "airspeed", "vanes"),
     )
     acc = _keys(source, d["accelerometer"], "sensors.accelerometer", ("position", "sigma"), ("position",))
@@ -306,6 +313,7 @@ def _sensors(source: str, d: Any) -> Sensors:
         angacc = _keys(source, d["angular_accelerometer"], "sensors.angular_accelerometer", ("sigma",))
     gyro = _keys(source, d.get("gyro", {}), "sensors.gyro", ("sigma",))
     alt = _keys(source, d.get("altimeter", {}), "sensors.altimeter", ("sigma",))
+    att = _keys(source, d.get("attitude", {}), "sensors.attitude", ("sigma",))
     vanes_d = d["vanes"]
     if not isinstance(vanes_d, Mapping) or not vanes_d:
         raise AircraftError(f"{source}: sensors.vanes = {json_like(vanes_d)}: must be an object of named vanes")
@@ -335,6 +343,7 @@ def _sensors(source: str, d: Any) -> Sensors:
         gyro_sigma=_sigma(source, gyro, "sensors.gyro", DEFAULT_SIGMA["gyro"]),
         airspeed_sigma=_sigma(source, asp, "sensors.airspeed", DEFAULT_SIGMA["airspeed"]),
         altimeter_sigma=_sigma(source, alt, "sensors.altimeter", DEFAULT_SIGMA["altimeter"]),
+        attitude_sigma=_sigma(source, att, "sensors.attitude", DEFAULT_SIGMA["attitude"]),
     )
 
 
@@ -368,7 +377,7 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
             m = _keys(source, d[key], f"filter.{key}", layout.names)
             out[key] = FrozenMap({k: _number(source, v, f"filter.{key}.{k}", nonnegative=True) for k, v in m.items()})
     if "measurement_sigma" in d:
-        channels = ("ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V", *layout.vanes, "h")
+        channels = ("ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V", *layout.vanes, "h", "phi", "theta", "psi")
         m = _keys(source, d["measurement_sigma"], "filter.measurement_sigma", channels)
         out["measurement_sigma"] = FrozenMap(
             {str(k): _number(source, v, f"filter.measurement_sigma.{k}", positive=True) for k, v in m.items()}
@@ -380,6 +389,10 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
         out["rk4_substeps"] = n
     if "trim_seconds" in d:
         out["trim_seconds"] = _number(source, d["trim_seconds"], "filter.trim_seconds", positive=True)
+    if "use_attitude_reference" in d:
+        if not isinstance(d["use_attitude_reference"], bool):
+            raise AircraftError(f"{source}: filter.use_attitude_reference = {json_like(d['use_attitude_reference'])}: must be true or false")
+        out["use_attitude_reference"] = d["use_attitude_reference"]
     return FrozenMap(out)
 
 
@@ -465,6 +478,7 @@ def aircraft_to_dict(ac: Aircraft) -> dict:
         "airspeed": {"position": list(s.airspeed_position), "sigma": s.airspeed_sigma},
         "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": v.sigma} for v in s.vanes},
         "altimeter": {"sigma": s.altimeter_sigma},
+        "attitude": {"sigma": s.attitude_sigma},
     }
     if s.angular_accelerometer_sigma is not None:
         sensors["angular_accelerometer"] = {"sigma": s.angular_accelerometer_sigma}

@@ -50,6 +50,7 @@ class EKFModel:
     R : ndarray (m, m)                     measurement-noise covariance [unit^2]
     normalize : callable ``x -> x`` or None  applied after every update (Eq. 22)
     substeps : int                         RK4 steps per sample interval
+    wrapped : ndarray (m,) bool or None    channels whose innovations are angles wrapped to (-pi, pi]
     """
 
     f: Callable[[np.ndarray], np.ndarray]
@@ -60,6 +61,7 @@ class EKFModel:
     R: np.ndarray
     normalize: Callable[[np.ndarray], np.ndarray] | None = None
     substeps: int = 2
+    wrapped: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -169,7 +171,10 @@ def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.nd
         out["used"][k] = used
         if used.any():
             Hu = Hk[used]
-            dz = z[k, used] - model.h(x)[used]
+            dz = z[k] - model.h(x)
+            if model.wrapped is not None:
+                dz = np.where(model.wrapped, np.angle(np.exp(1j * dz)), dz)
+            dz = dz[used]
             Du = D_all[np.ix_(used, used)]
             try:
                 cho = linalg.cho_factor(Du, lower=True, check_finite=False)

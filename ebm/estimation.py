@@ -38,6 +38,14 @@ Tuning, fixed for all maneuvers as in the paper (:class:`Tuning`):
 Every default can be overridden per state name in the aircraft file's
 ``filter`` section (``initial_sigma``, ``process_noise``, ``rk4_substeps``,
 ``trim_seconds``).
+
+The paper's filter measures no attitude.  With ``use_attitude_reference``
+(``filter`` section, default false) a log's ``phi theta psi`` are measured
+too, with the aircraft file's ``sensors.attitude.sigma``; phi and psi are
+skipped where the logged pitch exceeds :data:`ATTITUDE_GATE_DEG` (they are
+undefined at the vertical).  Without a heading or attitude reference the
+heading is unobservable, and in straight flight a yaw-gyro bias trades
+against the bank angle (g dphi = V db_r).
 """
 from __future__ import annotations
 
@@ -58,8 +66,11 @@ from .states import GM_QUANTITIES, StateLayout
 
 __all__ = [
     "Tuning", "SmoothedHistory", "EstimationError", "estimate", "initial_state", "tuning_for",
-    "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE",
+    "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE", "ATTITUDE_GATE_DEG",
 ]
+
+#: Pitch beyond which a measured phi and psi are not used [deg].
+ATTITUDE_GATE_DEG = 70.0
 
 #: Standard deviations of the diagonal P0 (SI), by state name or group.
 DEFAULT_INITIAL_SIGMA: Mapping[str, float] = FrozenMap({
@@ -100,6 +111,7 @@ class Tuning:
     trim_seconds: float | None = None
     force_bandwidth_hz: float = 3.0
     moment_bandwidth_hz: float = 4.0
+    use_attitude_reference: bool = False
     health: HealthConfig = HealthConfig()
 
 
@@ -111,6 +123,7 @@ def tuning_for(aircraft: Aircraft, **changes) -> Tuning:
         process_noise=dict(f.get("process_noise", {})),
         rk4_substeps=int(f.get("rk4_substeps", Tuning.rk4_substeps)),
         trim_seconds=f.get("trim_seconds"),
+        use_attitude_reference=bool(f.get("use_attitude_reference", False)),
     )
     return replace(t, **changes)
 
@@ -279,7 +292,7 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
     if maneuver.n < 3:
         raise EstimationError(f"{maneuver.name}: {maneuver.n} samples; the filter needs at least 3")
     try:
-        channels = measurements.measurement_channels(aircraft, maneuver.channels)
+        channels = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
     except ValueError as e:
         raise EstimationError(f"{maneuver.name}: {e}") from None
     layout = aircraft.layout
@@ -295,9 +308,15 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         R=np.diag(mm.sigma**2),
         normalize=_normalize_quaternion(layout),
         substeps=tuning.rk4_substeps,
+        wrapped=np.array([c in measurements.WRAPPED_CHANNELS for c in channels]),
     )
     x0 = initial_state(maneuver, aircraft, layout, tuning)
     z = maneuver.stack(channels)
+    if "theta" in channels:
+        near_vertical = np.abs(maneuver["theta"]) > np.radians(ATTITUDE_GATE_DEG)
+        for c in ("phi", "psi"):
+            if c in channels:
+                z[near_vertical, channels.index(c)] = np.nan
     try:
         fr = ekf(model, maneuver.t, z, x0, _P0(layout, tuning))
     except FilterError as e:

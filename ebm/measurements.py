@@ -12,11 +12,14 @@ channel                   model                                                 
 ``alpha_<id>``            ``(1 + a) atan2(w1, u1) + b`` at the vane             (14), (15)
 ``beta_<id>``             ``(1 + a) atan2(v1, u1) + b`` at the vane             (16), (17)
 ``h``                     ``-z``                                                (18)
+``phi theta psi``         3-2-1 Euler angles of the quaternion (optional)       extension
 ========================  ===================================================  ==========
 
 ``(u1, v1, w1) = v + omega x r`` is the air-relative velocity at a sensor,
 Eq. (13); every vane has its own position and its own scale-factor and bias
-states.  Eq. (9) as restored in ERRATA.md::
+states.  The attitude reference ``phi theta psi`` is not one of the paper's
+measurements; it enters only when asked for (``attitude=True``), and its
+innovations are angles to be wrapped (:data:`WRAPPED_CHANNELS`).  Eq. (9) as restored in ERRATA.md::
 
     a_x = X - (q^2 + r^2) x + (p q - r_dot) y + (p r + q_dot) z
     a_y = Y - (p^2 + r^2) y + (p q + r_dot) x + (q r - p_dot) z
@@ -46,10 +49,16 @@ __all__ = [
     "jacobian",
     "BASE_CHANNELS",
     "REQUIRED_MEASUREMENTS",
+    "ATTITUDE",
+    "WRAPPED_CHANNELS",
 ]
 
 #: Fixed measurement channels in vector order; vanes go between ``V`` and ``h``.
 BASE_CHANNELS: tuple[str, ...] = ("ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V")
+#: Attitude-reference channels (measured only on request).
+ATTITUDE: tuple[str, ...] = ("phi", "theta", "psi")
+#: Channels whose innovations are angles that wrap at +-pi.
+WRAPPED_CHANNELS: frozenset[str] = frozenset({"phi", "psi"})
 #: Measurement channels every log must carry (besides one alpha and one beta vane).
 REQUIRED_MEASUREMENTS: tuple[str, ...] = ("ax", "ay", "az", "p", "q", "r", "V", "h")
 
@@ -98,11 +107,12 @@ class MeasurementModel:
             raise KeyError(f"no measurement channel '{channel}' (channels: {', '.join(self.channels)})") from None
 
 
-def measurement_channels(aircraft: Aircraft, available: Iterable[str]) -> tuple[str, ...]:
+def measurement_channels(aircraft: Aircraft, available: Iterable[str], attitude: bool = False) -> tuple[str, ...]:
     """The measurement channels among ``available`` (a log's channel names), in vector order.
 
-    Controls, attitude references and extra channels are not measurements and are
-    left out.  A vane channel must be declared in the aircraft file.
+    Controls and extra channels are not measurements and are left out; the
+    attitude reference only with ``attitude=True``.  A vane channel must be
+    declared in the aircraft file.
     """
     avail = set(available)
     vane_names = [v.name for v in aircraft.sensors.vanes]
@@ -115,6 +125,8 @@ def measurement_channels(aircraft: Aircraft, available: Iterable[str]) -> tuple[
     out = [c for c in BASE_CHANNELS if c in avail] + [v for v in vane_names if v in avail]
     if "h" in avail:
         out.append("h")
+    if attitude:
+        out.extend(c for c in ATTITUDE if c in avail)
     return tuple(out)
 
 
@@ -127,11 +139,11 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
         A channel that is not a measurement of this aircraft.
     """
     channels = tuple(channels)
-    known = set(BASE_CHANNELS) | {v.name for v in aircraft.sensors.vanes} | {"h"}
+    known = set(BASE_CHANNELS) | {v.name for v in aircraft.sensors.vanes} | {"h"} | set(ATTITUDE)
     for c in channels:
         if c not in known:
             raise ValueError(f"'{c}' is not a measurement channel of '{aircraft.name}' (known: {', '.join(sorted(known))})")
-    ordered = measurement_channels(aircraft, channels)
+    ordered = measurement_channels(aircraft, channels, attitude=True)
     dyn = DynamicsParams.from_aircraft(aircraft, layout)
     S = dyn.layout
     s = aircraft.sensors
@@ -142,6 +154,7 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
         "pdot": angacc, "qdot": angacc, "rdot": angacc,
         "p": s.gyro_sigma, "q": s.gyro_sigma, "r": s.gyro_sigma,
         "V": s.airspeed_sigma, "h": s.altimeter_sigma,
+        "phi": s.attitude_sigma, "theta": s.attitude_sigma, "psi": s.attitude_sigma,
     }
     base_sigma.update({v.name: v.sigma for v in s.vanes})
     base_sigma.update(override)  # keys checked when the aircraft file was read
@@ -214,7 +227,30 @@ def h(t, x, u, model: MeasurementModel) -> np.ndarray:
         angle = np.arctan2(w1, u1) if vane.kind == "alpha" else np.arctan2(v1, u1)  # Eqs. (15), (17)
         out[vane.name] = (1.0 + x[..., vane.scale_index]) * angle + x[..., vane.bias_index]  # Eqs. (14), (16)
     out["h"] = -x[..., S.ZPOS]  # Eq. (18)
+    if ch & set(ATTITUDE):
+        out.update(zip(ATTITUDE, _euler(x[..., S.QUAT])[0]))
     return np.stack([out[c] for c in model.channels], axis=-1)
+
+
+def _euler(q):
+    """3-2-1 Euler angles of a (not necessarily unit) quaternion and their gradients d/dq, shape (..., 4) each."""
+    q0, q1, q2, q3 = np.moveaxis(q, -1, 0)
+    a, b = 2 * (q0 * q1 + q2 * q3), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    c, d = 2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    num = 2 * (q0 * q2 - q1 * q3)
+    s = np.clip(num / n2, -1.0, 1.0)
+    da, db = 2 * np.stack([q1, q0, q3, q2], -1), 2 * np.stack([q0, -q1, -q2, q3], -1)
+    dc, dd = 2 * np.stack([q3, q2, q1, q0], -1), 2 * np.stack([q0, q1, -q2, -q3], -1)
+    dnum = 2 * np.stack([q2, -q3, q0, -q1], -1)
+    ds = dnum / n2[..., None] - (num / n2**2)[..., None] * 2 * q
+    angles = (np.arctan2(a, b), np.arcsin(s), np.arctan2(c, d))
+    grads = (
+        (b[..., None] * da - a[..., None] * db) / (a * a + b * b)[..., None],
+        ds / np.sqrt(np.maximum(1.0 - s * s, 1e-12))[..., None],
+        (d[..., None] * dc - c[..., None] * dd) / (c * c + d * d)[..., None],
+    )
+    return angles, grads
 
 
 def jacobian(t, x, u, model: MeasurementModel) -> np.ndarray:
@@ -273,4 +309,9 @@ def jacobian(t, x, u, model: MeasurementModel) -> np.ndarray:
         H[..., i, vane.bias_index] = 1.0
     if "h" in rows:
         H[..., rows["h"], S.ZPOS] = -1.0
+    if rows.keys() & set(ATTITUDE):
+        _, grads = _euler(x[..., S.QUAT])
+        for c, g in zip(ATTITUDE, grads):
+            if c in rows:
+                H[..., rows[c], S.QUAT] = g
     return H

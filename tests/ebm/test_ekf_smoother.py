@@ -161,3 +161,12 @@ def test_a_diverging_model_is_reported_with_the_time():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             ekf(model, np.arange(400) * 0.5, z, np.array([2.0]), np.eye(1))
+
+
+def test_wrapped_channels_take_the_short_way_round():
+    """An angle measured at -179 deg of a state at +179 deg gives an innovation of -2 deg, not +358."""
+    model = EKFModel(f=lambda x: np.zeros(1), F=lambda x: np.zeros((1, 1)), h=lambda x: x, H=lambda x: np.eye(1),
+                     Q=np.zeros((1, 1)), R=np.eye(1) * 1e-4, substeps=1, wrapped=np.array([True]))
+    z = np.radians([[-179.0]])
+    res = ekf(model, np.array([0.0]), z, np.radians([179.0]), np.eye(1) * 1e-2)
+    assert np.degrees(res.innovation[0, 0]) == pytest.approx(2.0)

@@ -81,6 +81,23 @@ def test_attitude_is_recovered(estimated):
     assert np.sum(tilts < 0.5) >= 15 and tilts.max() < 1.0, tilts.round(2)
 
 
+def test_attitude_reference_makes_attitude_and_heading_observable(default_campaign):
+    """With filter.use_attitude_reference the Dutch roll and the loop have tilt and heading errors below 0.5 deg RMS."""
+    c = default_campaign
+    for m in (c.maneuvers[1], c.maneuvers[-1]):
+        sh = estimate(m.log, c.aircraft, tuning_for(c.aircraft, use_attitude_reference=True))
+        assert "psi" in sh.channels and not sh.health.diverged
+        truth = presampled_truth(c, m)
+        q_true = np.stack([truth[f"q{k}"] for k in range(4)], axis=-1)
+        tilt = _tilt_deg(sh.x[:, sh.layout.QUAT], q_true)
+        assert np.sqrt(np.mean(tilt**2)) < 0.5, m.name
+        x_est = dcm_body_from_ned(sh.x[:, sh.layout.QUAT])[:, 0, :2]  # nose direction, horizontal part
+        x_true = dcm_body_from_ned(q_true)[:, 0, :2]
+        level = np.linalg.norm(x_true, axis=1) > 0.5  # heading defined away from the vertical
+        dpsi = np.degrees(np.angle((x_est[:, 0] + 1j * x_est[:, 1]) / (x_true[:, 0] + 1j * x_true[:, 1])))[level]
+        assert np.sqrt(np.mean(dpsi**2)) < 0.5, m.name
+
+
 def test_the_loop_is_estimated_like_the_others(estimated):
     """Through +-90 deg pitch the quaternion model keeps its accuracy: force/moment errors like the median maneuver's."""
     loop = [e for e in estimated if e[0].program.name == "loop"][0]

@@ -90,3 +90,24 @@ def test_measurement_sigma_override_from_the_filter_section():
 def test_derived_alpha_dot_is_not_taken_for_a_vane():
     """A log's extra 'alpha_dot' channel is no measurement and no undeclared vane."""
     assert Mm.measurement_channels(builtin_aircraft(), ["alpha_dot", "alpha_r", "q"]) == ("q", "alpha_r")
+
+
+def test_attitude_reference_channels_and_their_jacobian():
+    """phi, theta, psi of h equal frames.euler_from_quat; their Jacobian matches central differences (|theta| < 60 deg)."""
+    from ebm.frames import euler_from_quat, quat_from_euler
+
+    ac = builtin_aircraft()
+    model = Mm.measurement_model(ac, ["q", "phi", "theta", "psi"])
+    assert model.channels == ("q", "phi", "theta", "psi")
+    assert Mm.measurement_channels(ac, ["phi", "theta", "psi", "q"]) == ("q",)  # only on request
+    S = model.layout
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for _ in range(100):
+        x = random_state(S, rng)
+        x[S.QUAT] = quat_from_euler(rng.uniform(-3, 3), rng.uniform(-1.0, 1.0), rng.uniform(-3, 3)) * rng.uniform(0.9, 1.1)
+        y = Mm.h(0.0, x, None, model)
+        assert np.allclose(y[1:], euler_from_quat(x[S.QUAT]), atol=1e-12)
+        H = Mm.jacobian(0.0, x, None, model)
+        worst = max(worst, max_relative_error(H, central_difference(lambda z: Mm.h(0.0, z, None, model), x)))
+    assert worst < 1e-6
