@@ -1,13 +1,18 @@
 """Continuous-discrete extended Kalman filter, Eqs. (19)-(26) of the paper.
 
-Between samples the state and the Riccati equation,
+Between samples the state and the transition matrix,
 
     x_dot = f(x)                          (19)
-    P_dot = F P + P F^T + Q               (20),  F = df/dx at the estimate (21)
+    Phi_dot = F Phi,                      F = df/dx at the estimate (21)
 
-are integrated by fourth-order Runge-Kutta with ``substeps`` steps per
-sample interval, together with the transition matrix ``Phi_dot = F Phi`` that
-the smoother needs.  At a sample the gain comes from a Cholesky solve (no
+are integrated by fourth-order Runge-Kutta, ``substeps`` steps per nominal
+sample interval (more over a longer gap).  The Riccati equation (20),
+``P_dot = F P + P F^T + Q``, is solved over each step in its exact form
+``P <- Phi P Phi^T + Q_d`` with ``Q_d = int Phi(h, s) Q Phi(h, s)^T ds`` by
+Simpson's rule (the half-step transition from the step's midpoint Jacobian).
+Unlike Runge-Kutta on Eq. (20) itself, this keeps P symmetric positive
+definite by construction, through long data gaps too, and makes the
+smoother's adjoint exact for the covariance as well as the mean.  At a sample the gain comes from a Cholesky solve (no
 explicit inverse),
 
     D = H P(-) H^T + R,   K = P(-) H^T D^-1               (23), (29)
@@ -81,6 +86,7 @@ class FilterResult:
     used : (N, m) bool               channels used in each update
     HtDinv_dz : (N, n)               H^T D^-1 dz over the used channels (smoother, Eq. 33)
     HtDinvH : (N, n, n)              H^T D^-1 H over the used channels (smoother, Eq. 34)
+    nis : (N,)                       dz^T D^-1 dz over the used channels; NaN where none was used
     """
 
     t: np.ndarray
@@ -96,6 +102,7 @@ class FilterResult:
     used: np.ndarray
     HtDinv_dz: np.ndarray
     HtDinvH: np.ndarray
+    nis: np.ndarray
 
     @property
     def innovation_sigma(self) -> np.ndarray:
@@ -103,34 +110,49 @@ class FilterResult:
         return np.sqrt(np.diagonal(self.D, axis1=1, axis2=2))
 
 
-def _propagate(model: EKFModel, x: np.ndarray, P: np.ndarray, dt: float):
-    """RK4 of x, P (Eq. 20) and Phi over one sample interval ``dt`` in ``model.substeps`` steps."""
+def _propagate(model: EKFModel, x: np.ndarray, P: np.ndarray, dt: float, steps: int):
+    """x by RK4, Phi by RK4 and P by Phi P Phi^T + Q_d (Simpson) over ``dt`` in ``steps`` steps."""
     n = x.size
-    Phi = np.eye(n)
+    I = np.eye(n)
     Q = model.Q
-    h = dt / model.substeps
-
-    def rates(xs, Ps, Phis):
-        Fs = model.F(xs)
-        FP = Fs @ Ps
-        return model.f(xs), FP + FP.T + Q, Fs @ Phis
-
-    for _ in range(model.substeps):
-        k1 = rates(x, P, Phi)
-        k2 = rates(x + 0.5 * h * k1[0], P + 0.5 * h * k1[1], Phi + 0.5 * h * k1[2])
-        k3 = rates(x + 0.5 * h * k2[0], P + 0.5 * h * k2[1], Phi + 0.5 * h * k2[2])
-        k4 = rates(x + h * k3[0], P + h * k3[1], Phi + h * k3[2])
-        x = x + (h / 6.0) * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        P = P + (h / 6.0) * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        Phi = Phi + (h / 6.0) * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    h = dt / steps
+    Phi_total = I
+    for _ in range(steps):
+        F1 = model.F(x)
+        k1 = model.f(x)
+        x2 = x + 0.5 * h * k1
+        F2 = model.F(x2)
+        k2 = model.f(x2)
+        x3 = x + 0.5 * h * k2
+        F3 = model.F(x3)
+        k3 = model.f(x3)
+        x4 = x + h * k3
+        F4 = model.F(x4)
+        k4 = model.f(x4)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        # RK4 for Phi_dot = F Phi from I over the step, with the stages' Jacobians
+        L1 = F1
+        L2 = F2 @ (I + 0.5 * h * L1)
+        L3 = F3 @ (I + 0.5 * h * L2)
+        L4 = F4 @ (I + h * L3)
+        Phi = I + (h / 6.0) * (L1 + 2.0 * L2 + 2.0 * L3 + L4)
+        # Q_d = int_0^h Phi(h, s) Q Phi(h, s)^T ds by Simpson; Phi(h, h/2) from the midpoint Jacobian
+        A = 0.25 * h * (F2 + F3)
+        A2 = A @ A
+        Phi_half = I + A + 0.5 * A2 + (A2 @ A) / 6.0
+        Qd = (h / 6.0) * (Phi @ Q @ Phi.T + 4.0 * (Phi_half @ Q @ Phi_half.T) + Q)
+        P = Phi @ P @ Phi.T + Qd
         P = 0.5 * (P + P.T)
-    return x, P, Phi
+        Phi_total = Phi @ Phi_total
+    return x, P, Phi_total
 
 
 def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> FilterResult:
     """Run the filter over the samples ``z`` (N, m) at times ``t`` (N,), starting at ``t[0]`` from ``x0``, ``P0``.
 
-    ``x0``, ``P0`` are the prior at the first sample (x_0(-), P_0(-)).
+    ``x0``, ``P0`` are the prior at the first sample (x_0(-), P_0(-)).  An
+    interval longer than the median sample interval gets proportionally more
+    RK4 steps.
 
     Raises
     ------
@@ -151,8 +173,11 @@ def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.nd
         "P_prior": np.empty((N, n, n)), "P_post": np.empty((N, n, n)), "Phi": np.empty((N, n, n)),
         "innovation": np.full((N, m), np.nan), "D": np.empty((N, m, m)), "H": np.empty((N, m, n)),
         "K": np.zeros((N, n, m)), "used": np.zeros((N, m), bool),
-        "HtDinv_dz": np.zeros((N, n)), "HtDinvH": np.zeros((N, n, n)),
+        "HtDinv_dz": np.zeros((N, n)), "HtDinvH": np.zeros((N, n, n)), "nis": np.full(N, np.nan),
     }
+    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(P0))):
+        raise FilterError("the initial state or covariance is not finite")
+    dt_nominal = float(np.median(np.diff(t))) if N > 1 else 1.0
     x, P = np.array(x0, dtype=float), np.array(P0, dtype=float)
     I = np.eye(n)
     R = model.R
@@ -160,7 +185,9 @@ def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.nd
         if k == 0:
             Phi = I.copy()
         else:
-            x, P, Phi = _propagate(model, x, P, t[k] - t[k - 1])
+            dt = t[k] - t[k - 1]
+            steps = max(model.substeps, int(np.ceil(model.substeps * dt / dt_nominal - 1e-9)))
+            x, P, Phi = _propagate(model, x, P, dt, steps)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             raise FilterError(f"state or covariance is not finite at t = {t[k]:.3f} s")
         out["x_prior"][k], out["P_prior"][k], out["Phi"][k] = x, P, Phi
@@ -192,5 +219,8 @@ def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.nd
             out["K"][k][:, used] = K
             out["HtDinv_dz"][k] = Dinv_H.T @ dz
             out["HtDinvH"][k] = Hu.T @ Dinv_H
+            out["nis"][k] = float(dz @ linalg.cho_solve(cho, dz, check_finite=False))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise FilterError(f"state or covariance is not finite after the update at t = {t[k]:.3f} s")
         out["x_post"][k], out["P_post"][k] = x, P
     return FilterResult(t=t, **out)

@@ -109,7 +109,7 @@ class Tuning:
     process_noise: Mapping[str, float] = field(default_factory=dict)
     rk4_substeps: int = 2
     trim_seconds: float | None = None
-    force_bandwidth_hz: float = 3.0
+    force_bandwidth_hz: float = 4.0
     moment_bandwidth_hz: float = 4.0
     use_attitude_reference: bool = False
     health: HealthConfig = HealthConfig()
@@ -299,6 +299,7 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
     mm = measurements.measurement_model(aircraft, channels, layout)
     dp = mm.dynamics
     dt = float(np.median(np.diff(maneuver.t)))
+    x0 = initial_state(maneuver, aircraft, layout, tuning)
     model = EKFModel(
         f=lambda x: dynamics.f(0.0, x, None, dp),
         F=lambda x: dynamics.jacobian(0.0, x, None, dp),
@@ -310,7 +311,6 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         substeps=tuning.rk4_substeps,
         wrapped=np.array([c in measurements.WRAPPED_CHANNELS for c in channels]),
     )
-    x0 = initial_state(maneuver, aircraft, layout, tuning)
     z = maneuver.stack(channels)
     if "theta" in channels:
         near_vertical = np.abs(maneuver["theta"]) > np.radians(ATTITUDE_GATE_DEG)

@@ -4,15 +4,23 @@ For each channel the normalised innovation squared ``nu^2 / D_ii`` of a
 consistent filter is chi-square with one degree of freedom.  Summed over a
 sliding window of ``window_seconds`` it is chi-square with as many degrees of
 freedom as samples used; the window is *out of bounds* when the sum exceeds
-the ``1 - significance`` quantile.  A channel that stays out of bounds for
-longer than ``max_excursion_seconds`` means the filter has diverged (or the
-data contradict the model): the run is reported as diverged, with the time
-the excursion began and the channel, instead of smoothed numbers that look
-fine.
+the ``1 - significance`` quantile.  A channel whose windows stay out of bounds
+for longer than ``max_excursion_seconds`` (net of the window length: a single
+outlier makes an excursion of one sample) means the filter has diverged, or
+the data contradict the model: the run is reported as diverged, with the
+time the evidence became significant and the channel, instead of smoothed
+numbers that look fine.
+
+The total normalised innovation squared per sample, ``nu^T D^-1 nu`` over the
+used channels, is chi-square with as many degrees of freedom as channels.
 
 Whiteness: the autocorrelation of each channel's normalised innovation at
-lags 1..``whiteness_lags``; a white sequence keeps it within +-1.96/sqrt(N)
-at 95 % of the lags.
+lags 1..``whiteness_lags`` samples, from the pairs of samples both present;
+a white sequence keeps it within +-1.96/sqrt(pairs) at 95 % of the lags.
+An autocorrelation beyond ``whiteness_warning`` (0.5) at any lag is more
+than a filter that over-tracks white noise can produce (its lag-1 value tends
+to -0.5): the innovations carry structure the model misses, or the filter
+lags the data.  That is reported as a warning, not as divergence.
 """
 from __future__ import annotations
 
@@ -23,7 +31,7 @@ from scipy import stats
 
 from .ekf import FilterResult
 
-__all__ = ["HealthConfig", "ChannelHealth", "Health", "assess"]
+__all__ = ["HealthConfig", "ChannelHealth", "Health", "assess", "autocorrelation"]
 
 
 @dataclass(frozen=True)
@@ -34,6 +42,7 @@ class HealthConfig:
     significance: float = 1e-3
     max_excursion_seconds: float = 2.0
     whiteness_lags: int = 10
+    whiteness_warning: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -61,8 +70,9 @@ class Health:
     channel: str | None
     message: str
     channels: tuple[ChannelHealth, ...]
-    nis: np.ndarray  # (N,) total normalised innovation squared per sample
+    nis: np.ndarray  # (N,) total normalised innovation squared per sample (NaN: no channel used)
     nis_window: np.ndarray  # (N, m) per channel, summed over the trailing window
+    nonwhite_channels: tuple[str, ...] = ()  # channels whose innovations are far from white
 
     def channel_health(self, name: str) -> ChannelHealth:
         for c in self.channels:
@@ -77,6 +87,25 @@ def _runs(mask: np.ndarray):
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1)
     return list(zip(starts, ends - starts))
+
+
+def autocorrelation(e: np.ndarray, lags: int) -> tuple[np.ndarray, np.ndarray]:
+    """Autocorrelation of ``e`` (N,) at lags 1..``lags`` samples over the pairs both finite; and the pair counts.
+
+    Missing samples (NaN) keep their place in time, so a lag is a time lag.
+    """
+    ok = np.isfinite(e)
+    ec = np.where(ok, e - (np.mean(e[ok]) if ok.any() else 0.0), 0.0)
+    rho, pairs = np.zeros(lags), np.zeros(lags, dtype=int)
+    for k in range(1, lags + 1):
+        both = ok[:-k] & ok[k:]
+        n = int(both.sum())
+        pairs[k - 1] = n
+        if n > 1:
+            a, b = ec[:-k][both], ec[k:][both]
+            den = np.sqrt(float(a @ a) * float(b @ b))
+            rho[k - 1] = float(a @ b) / den if den > 0 else 0.0
+    return rho, pairs
 
 
 def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()) -> Health:
@@ -96,33 +125,33 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
     dof = ccount[1:] - ccount[lo]
     bound = np.where(dof > 0, stats.chi2.ppf(1.0 - config.significance, np.maximum(dof, 1)), np.inf)
     out = (win > bound) & (dof >= max(1, W // 2))
-    total = np.nansum(np.where(result.used, e * e, np.nan), axis=1)
     chans = []
     worst = (0.0, None, None)
+    nonwhite_channels = []
+    L = config.whiteness_lags
     for j, name in enumerate(channels):
-        ej = e[result.used[:, j], j]
-        n_used = ej.size
-        if n_used > 2:
-            ec = ej - ej.mean()
-            denom = float(ec @ ec)
-            lags = range(1, min(config.whiteness_lags, n_used - 1) + 1)
-            acf = np.array([float(ec[:-k] @ ec[k:]) / denom if denom > 0 else 0.0 for k in lags])
-            nonwhite = float(np.mean(np.abs(acf) > 1.96 / np.sqrt(n_used))) if acf.size else 0.0
-        else:
-            acf, nonwhite = np.zeros(0), 0.0
+        ej = np.where(result.used[:, j], e[:, j], np.nan)
+        n_used = int(result.used[:, j].sum())
+        acf, pairs = autocorrelation(ej, min(L, max(N - 1, 1)))
+        valid = pairs > 1
+        nonwhite = float(np.mean(np.abs(acf[valid]) > 1.96 / np.sqrt(pairs[valid]))) if valid.any() else 0.0
+        if acf.size and np.max(np.abs(acf)) > config.whiteness_warning:
+            nonwhite_channels.append(name)
         runs = _runs(out[:, j])
         if runs:
             start, length = max(runs, key=lambda r: r[1])
-            # the excursion starts where its first out-of-bounds window starts
-            begin, seconds = float(t[max(start - W + 1, 0)]), float(length * dt)
+            # the evidence is significant from the first out-of-bounds window's last sample; a run of
+            # windows lasts W - 1 samples longer than the bad data it contains
+            begin, seconds = float(t[start]), float(max(length - W + 1, 1) * dt)
         else:
             begin, seconds = None, 0.0
         if seconds > worst[0]:
             worst = (seconds, begin, name)
+        used_e = ej[np.isfinite(ej)]
         chans.append(ChannelHealth(
             channel=name, samples=n_used,
-            nis_mean=float(np.mean(ej**2)) if n_used else float("nan"),
-            rms_ratio=float(np.sqrt(np.mean(ej**2))) if n_used else float("nan"),
+            nis_mean=float(np.mean(used_e**2)) if n_used else float("nan"),
+            rms_ratio=float(np.sqrt(np.mean(used_e**2))) if n_used else float("nan"),
             autocorrelation=acf, nonwhite_share=nonwhite,
             longest_excursion_start=begin, longest_excursion_seconds=seconds,
         ))
@@ -132,5 +161,7 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
                    f"for {worst[0]:.2f} s (limit {config.max_excursion_seconds:g} s)")
     else:
         message = "healthy: no channel out of its chi-square bound for more than " f"{config.max_excursion_seconds:g} s"
+    if nonwhite_channels:
+        message += f"; innovations far from white in {', '.join(nonwhite_channels)}"
     return Health(diverged, worst[1] if diverged else None, worst[2] if diverged else None, message,
-                  tuple(chans), total, win)
+                  tuple(chans), result.nis.copy(), win, tuple(nonwhite_channels))

@@ -103,7 +103,7 @@ def case():
 def test_ekf_equals_the_kalman_filter_on_a_linear_system(case):
     """Priors and posteriors (means and covariances) equal the textbook KF's to 1e-8 relative."""
     A, Q, C, R, z, x0, P0 = case
-    res = ekf(_model(A, Q, C, R, substeps=10), DT * np.arange(len(z)), z, x0, P0)
+    res = ekf(_model(A, Q, C, R, substeps=4), DT * np.arange(len(z)), z, x0, P0)
     Phi, Qd = _discretise(A, Q)
     xp, Pp, xf, Pf = _textbook_kf(Phi, Qd, C, R, z, x0, P0)
     assert _rel(res.x_prior, xp) < 1e-8 and _rel(res.P_prior, Pp) < 1e-8
@@ -115,7 +115,7 @@ def test_ekf_equals_the_kalman_filter_on_a_linear_system(case):
 def test_mbf_equals_rts_on_a_linear_system(case):
     """Smoothed means and covariances equal the textbook RTS smoother's to 1e-8 relative."""
     A, Q, C, R, z, x0, P0 = case
-    res = ekf(_model(A, Q, C, R, substeps=20), DT * np.arange(len(z)), z, x0, P0)
+    res = ekf(_model(A, Q, C, R, substeps=8), DT * np.arange(len(z)), z, x0, P0)
     sm = mbf_smoother(res)
     Phi, Qd = _discretise(A, Q)
     xp, Pp, xf, Pf = _textbook_kf(Phi, Qd, C, R, z, x0, P0)
@@ -141,13 +141,32 @@ def test_smoothing_reduces_the_error_and_the_covariance(case):
     assert 0.8 * 6 < nees[50:].mean() < 1.2 * 6
 
 
-def test_joseph_form_keeps_the_covariance_symmetric_positive_definite(case):
-    """With a nearly noise-free channel P(+) stays symmetric with positive eigenvalues."""
-    A, Q, C, _, z, x0, P0 = case
-    R = np.diag([1e-10, 0.02, 0.05])
-    res = ekf(_model(A, Q, C, R, substeps=2), DT * np.arange(len(z)), z, x0, P0)
-    assert np.allclose(res.P_post, np.transpose(res.P_post, (0, 2, 1)), atol=0)
-    assert np.min(np.linalg.eigvalsh(res.P_post)) > 0
+def test_joseph_form_keeps_the_covariance_positive_where_the_simple_update_cancels():
+    """A huge prior and a nearly noise-free sensor: (I - K H) P rounds to 0 or below, the Joseph form keeps ~R."""
+    P0 = np.diag([1e8, 1.0])
+    model = EKFModel(f=lambda x: np.zeros(2), F=lambda x: np.zeros((2, 2)), h=lambda x: x[:1], H=lambda x: np.array([[1.0, 0.0]]),
+                     Q=np.zeros((2, 2)), R=np.array([[1e-10]]), substeps=1)
+    res = ekf(model, np.array([0.0]), np.array([[0.3]]), np.zeros(2), P0)
+    exact = 1.0 / (1.0 / 1e8 + 1.0 / 1e-10)  # information form, no cancellation
+    K = P0[0, 0] / (P0[0, 0] + 1e-10)
+    simple = (1.0 - K) * P0[0, 0]  # the textbook update in floating point
+    assert simple <= 0.5 * exact  # it has lost the variance
+    assert res.P_post[0, 0, 0] == pytest.approx(exact, rel=1e-3)
+    assert np.min(np.linalg.eigvalsh(res.P_post[0])) > 0
+
+
+def test_a_long_data_gap_keeps_the_covariance_positive_definite(case):
+    """A 2 s gap with every channel missing and a 1 s hole in the time axis: P stays positive definite."""
+    A, Q, C, R, z, x0, P0 = case
+    z = z.copy()
+    z[60:100] = np.nan
+    t = DT * np.arange(len(z))
+    t[130:] += 1.0  # samples dropped
+    res = ekf(_model(A, Q, C, R, substeps=2), t, z, x0, P0)
+    assert np.min(np.linalg.eigvalsh(res.P_prior)) > 0 and np.min(np.linalg.eigvalsh(res.P_post)) > 0
+    assert np.isnan(res.nis[60:100]).all() and np.isfinite(res.nis[100:]).all()
+    sm = mbf_smoother(res)
+    assert np.min(np.linalg.eigvalsh(sm.P)) > -1e-12
 
 
 def test_a_diverging_model_is_reported_with_the_time():

@@ -2,6 +2,8 @@
 import numpy as np
 
 from ebm.ekf import ekf
+import pytest
+
 from ebm.health import HealthConfig, assess
 
 from .test_ekf_smoother import DT, _model, _simulate, _system
@@ -32,3 +34,43 @@ def test_an_overconfident_filter_is_reported_diverged_with_time_and_channel():
     assert h.channel in ("y1", "y2", "y3") and h.time is not None
     assert h.channel_health(h.channel).longest_excursion_seconds > 2.0
     assert h.channel in h.message and f"{h.time:.2f}" in h.message
+
+
+def test_autocorrelation_keeps_time_with_missing_samples():
+    """An MA(1) sequence (rho_1 = theta / (1 + theta^2) = 0.5) reads 0.5 at lag 1 with 30 % of samples missing."""
+    from ebm.health import autocorrelation
+
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=40001)
+    e = w[1:] + 1.0 * w[:-1]
+    rho_full, _ = autocorrelation(e, 3)
+    e_missing = e.copy()
+    e_missing[rng.random(e.size) < 0.3] = np.nan
+    rho, pairs = autocorrelation(e_missing, 3)
+    assert rho_full[0] == pytest.approx(0.5, abs=0.02) and abs(rho_full[1]) < 0.02
+    assert rho[0] == pytest.approx(0.5, abs=0.02) and abs(rho[1]) < 0.02
+    assert pairs[0] == pytest.approx(0.49 * e.size, rel=0.03)
+
+
+def test_coloured_innovations_are_flagged_as_not_white():
+    """A filter that lags the data (process noise 10^4 times too small) has strongly correlated innovations, warned."""
+    A, Q, C, R = _system()
+    _, z = _simulate(A, Q, C, R, 600, np.random.default_rng(2))
+    res = ekf(_model(A, Q * 1e-4, C, R, substeps=4), DT * np.arange(600), z, np.zeros(6), np.eye(6))
+    h = assess(res, ("y1", "y2", "y3"))
+    assert max(c.autocorrelation[0] for c in h.channels) > 0.5
+    assert h.nonwhite_channels and "far from white" in h.message
+    assert not _run().nonwhite_channels  # and the consistent filter is not warned
+
+
+def test_a_single_outlier_is_no_divergence_and_is_timed_where_it_is():
+    """One wild sample (12 sigma) is no divergence; its excursion starts at its own time, not a window earlier,
+    and lasts only while the filter recovers (well under the 1 s window)."""
+    A, Q, C, R = _system()
+    _, z = _simulate(A, Q, C, R, 600, np.random.default_rng(5))
+    z[200, 0] += 12.0 * np.sqrt(R[0, 0] + 0.05)
+    res = ekf(_model(A, Q, C, R, substeps=4), DT * np.arange(600), z, np.zeros(6), np.eye(6))
+    h = assess(res, ("y1", "y2", "y3"))
+    c = h.channel_health("y1")
+    assert not h.diverged
+    assert c.longest_excursion_start == pytest.approx(DT * 200) and DT <= c.longest_excursion_seconds < 0.5
