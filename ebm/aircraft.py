@@ -90,9 +90,11 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
 #: override the defaults per state name, ``measurement_sigma`` {channel: sigma}
 #: overrides a sensor's sigma, ``rk4_substeps`` (int >= 1) sets the propagation
 #: substeps per sample, ``trim_seconds`` (> 0) the default trim segment length,
-#: ``use_attitude_reference`` (bool, default false) makes the filter measure phi, theta, psi.
+#: ``use_attitude_reference`` (bool, default false) makes the filter measure phi, theta, psi;
+#: ``health_window_seconds`` (1) and ``divergence_seconds`` (2) set the divergence check.
 FILTER_KEYS: tuple[str, ...] = (
     "initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds", "use_attitude_reference",
+    "health_window_seconds", "divergence_seconds",
 )
 
 _CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
@@ -387,8 +389,9 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise AircraftError(f"{source}: filter.rk4_substeps = {json_like(n)}: must be an integer >= 1")
         out["rk4_substeps"] = n
-    if "trim_seconds" in d:
-        out["trim_seconds"] = _number(source, d["trim_seconds"], "filter.trim_seconds", positive=True)
+    for key in ("trim_seconds", "health_window_seconds", "divergence_seconds"):
+        if key in d:
+            out[key] = _number(source, d[key], f"filter.{key}", positive=True)
     if "use_attitude_reference" in d:
         if not isinstance(d["use_attitude_reference"], bool):
             raise AircraftError(f"{source}: filter.use_attitude_reference = {json_like(d['use_attitude_reference'])}: must be true or false")

@@ -44,9 +44,10 @@ Writes
 and prints per maneuver: samples, innovation RMS per channel over its
 predicted sigma (1 for a consistent filter), the estimated sensor
 calibrations with their sigma, and the health verdict.  A maneuver whose
-innovations stay outside their chi-square bound for more than 2 s is reported
-as diverged (with the time and channel) and gets no smoothed file.  The exit
-status is 1 when any maneuver diverged or could not be read.
+innovations stay outside their chi-square bound for longer than the aircraft
+file's filter.divergence_seconds (default 2 s) is reported as diverged (with
+the time and channel) and gets no smoothed file.  The exit status is 1 when
+any maneuver diverged or could not be read.
 """
 
 _SIMULATE_DESCRIPTION = """\
@@ -135,32 +136,62 @@ def _log_paths(items) -> list[Path]:
     return paths
 
 
+def _prepare_out(out: Path, subfolders, force: bool) -> None:
+    """Check the output folder before any work: a folder (created if missing) without earlier results unless ``force``."""
+    from .io import refuse_existing
+
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"--out {out}: is a file, not a folder")
+    refuse_existing(out, subfolders, force)
+    try:
+        for sub in subfolders:
+            (out / sub).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _UsageError(f"--out {out}: cannot create the output folders ({e.strerror or e})") from None
+
+
 def _estimate(args) -> int:
-    from .estimation import EstimationError, estimate
-    from .io import LogError, read_maneuver_log, refuse_existing, resolve_aircraft, write_innovations, write_smoothed
+    from .estimation import EstimationError, estimate, tuning_for
+    from .io import LogError, read_maneuver_log, resolve_aircraft, write_innovations, write_smoothed
 
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
-    refuse_existing(out, ("smoothed", "innovations"), args.force)
+    _prepare_out(out, ("smoothed", "innovations"), args.force)
     say = (lambda *a: None) if args.quiet else print
     failed = 0
+    logs = []
     for path in paths:
         try:
-            m = read_maneuver_log(path, controls=aircraft.controls)
-            t0 = time.perf_counter()
-            sh = estimate(m, aircraft)
-        except (LogError, EstimationError) as err:
+            logs.append(read_maneuver_log(path, controls=aircraft.controls))
+        except LogError as err:
             print(f"ebm estimate: {err}", file=sys.stderr)
+            failed += 1
+    seen: dict[str, str] = {}
+    for m in logs:
+        if m.name in seen:
+            raise _UsageError(f"{m.source} and {seen[m.name]} are both maneuver '{m.name}'; their results would overwrite each other")
+        seen[m.name] = m.source
+    tuning = tuning_for(aircraft)
+    for m in logs:
+        try:
+            t0 = time.perf_counter()
+            sh = estimate(m, aircraft, tuning)
+        except EstimationError as err:
+            print(f"ebm estimate: {m.source}: {err}", file=sys.stderr)
             failed += 1
             continue
         write_innovations(out / "innovations" / f"{sh.name}.csv", sh)
+        smoothed = out / "smoothed" / f"{sh.name}.csv"
         if sh.health.diverged:
+            smoothed.unlink(missing_ok=True)  # no earlier run's file may pass for this one's
             print(f"{sh.name}: {sh.health.message}; no smoothed file written", file=sys.stderr)
             failed += 1
         else:
-            write_smoothed(out / "smoothed" / f"{sh.name}.csv", sh)
+            write_smoothed(smoothed, sh)
         say(f"\n{sh.name}: {m.n} samples, {time.perf_counter() - t0:.1f} s; {sh.health.message}")
+        if sh.dropped_channels:
+            say(f"  channels without any value, not used: {', '.join(sh.dropped_channels)}")
         say("  innovation RMS / predicted sigma: "
             + "  ".join(f"{c.channel} {c.rms_ratio:.2f}" for c in sh.health.channels))
         cal = "  ".join(

@@ -37,7 +37,8 @@ Tuning, fixed for all maneuvers as in the paper (:class:`Tuning`):
 
 Every default can be overridden per state name in the aircraft file's
 ``filter`` section (``initial_sigma``, ``process_noise``, ``rk4_substeps``,
-``trim_seconds``).
+``trim_seconds``; the health check's ``health_window_seconds`` and
+``divergence_seconds``).
 
 The paper's filter measures no attitude.  With ``use_attitude_reference``
 (``filter`` section, default false) a log's ``phi theta psi`` are measured
@@ -124,6 +125,11 @@ def tuning_for(aircraft: Aircraft, **changes) -> Tuning:
         rk4_substeps=int(f.get("rk4_substeps", Tuning.rk4_substeps)),
         trim_seconds=f.get("trim_seconds"),
         use_attitude_reference=bool(f.get("use_attitude_reference", False)),
+        health=replace(
+            HealthConfig(),
+            **{k: f[key] for key, k in (("health_window_seconds", "window_seconds"), ("divergence_seconds", "max_excursion_seconds"))
+               if key in f},
+        ),
     )
     return replace(t, **changes)
 
@@ -188,36 +194,55 @@ def _value_at_start(t: np.ndarray, y: np.ndarray) -> float:
 
 
 def initial_state(maneuver: Maneuver, aircraft: Aircraft, layout: StateLayout, tuning: Tuning = Tuning()) -> np.ndarray:
-    """The initial state from the trim segment (module docstring), in ``layout``."""
+    """The initial state from the trim segment (module docstring), in ``layout``.
+
+    A channel with no finite sample in the trim segment falls back to its mean
+    over the whole log.
+
+    Raises
+    ------
+    EstimationError
+        A channel the initial condition needs has no finite sample at all.
+    """
     S = layout
     trim = _trim_mask(maneuver, tuning)
 
+    def samples(ch):
+        v = maneuver[ch]
+        part = v[trim]
+        if np.isfinite(part).any():
+            return part[np.isfinite(part)]
+        if np.isfinite(v).any():
+            return v[np.isfinite(v)]
+        raise EstimationError(f"{maneuver.name}: channel '{ch}' has no value; the initial condition needs it")
+
     def mean(ch):
-        v = maneuver[ch][trim]
-        return float(np.nanmean(v)) if np.isfinite(v).any() else float(np.nanmean(maneuver[ch]))
+        return float(np.mean(samples(ch)))
+
+    def circular_mean(ch):
+        return float(np.angle(np.mean(np.exp(1j * samples(ch)))))
 
     x = np.zeros(S.n)
-    vanes = aircraft.sensors.vanes
-    alpha = np.mean([mean(v.name) for v in vanes if v.kind == "alpha" and v.name in maneuver])
-    beta = np.mean([mean(v.name) for v in vanes if v.kind == "beta" and v.name in maneuver])
+    vanes = [v for v in aircraft.sensors.vanes if v.name in maneuver and np.isfinite(maneuver[v.name]).any()]
+    alpha = np.mean([mean(v.name) for v in vanes if v.kind == "alpha"])
+    beta = np.mean([mean(v.name) for v in vanes if v.kind == "beta"])
     V = mean("V")
     u = V / np.sqrt(1.0 + np.tan(alpha) ** 2 + np.tan(beta) ** 2)
     x[S.VEL] = [u, u * np.tan(beta), u * np.tan(alpha)]
     x[S.RATES] = [mean(c) for c in ("p", "q", "r")]
     acc = np.array([mean(c) for c in ("ax", "ay", "az")])
-    if all(c in maneuver for c in ("phi", "theta", "psi")):
-        phi, theta = mean("phi"), mean("theta")
-        psi_samples = maneuver["psi"][trim]
-        psi = float(np.angle(np.nanmean(np.exp(1j * psi_samples))))
+    if all(c in maneuver and np.isfinite(maneuver[c]).any() for c in ("phi", "theta", "psi")):
+        phi, theta, psi = circular_mean("phi"), mean("theta"), circular_mean("psi")
     else:
         g = np.linalg.norm(acc)
         theta = float(np.arcsin(np.clip(acc[0] / g, -1.0, 1.0)))
         phi = float(np.arctan2(-acc[1], -acc[2]))
         psi = 0.0
     x[S.QUAT] = quat_from_euler(phi, theta, psi)
-    x[S.ZPOS] = -_value_at_start(maneuver.t[trim], maneuver["h"][trim])
+    h = maneuver["h"]
+    x[S.ZPOS] = -_value_at_start(maneuver.t[trim], h[trim]) if np.isfinite(h[trim]).any() else -mean("h")
     x[S.FORCES] = acc
-    if all(c in maneuver for c in ("pdot", "qdot", "rdot")):
+    if all(c in maneuver and np.isfinite(maneuver[c]).any() for c in ("pdot", "qdot", "rdot")):
         params = dynamics.DynamicsParams.from_aircraft(aircraft, layout)
         x[S.MOMENTS] = dynamics.specific_moments_from_rates(x[S.RATES], [mean(c) for c in ("pdot", "qdot", "rdot")], params)
     return x
@@ -238,6 +263,7 @@ class SmoothedHistory:
     innovation, innovation_sigma : (N, m)  z - h(x(-)) and sqrt(diag D)
     health : the filter's health verdict
     maneuver : the input log (controls, extra channels)
+    dropped_channels : measurement channels of the log without a single value (not used)
     """
 
     name: str
@@ -252,6 +278,7 @@ class SmoothedHistory:
     innovation_sigma: np.ndarray
     health: Health
     maneuver: Maneuver
+    dropped_channels: tuple[str, ...] = ()
     filter_result: FilterResult | None = None
     smoother_result: SmootherResult | None = None
 
@@ -289,16 +316,25 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         innovations leave their bounds is not an error: ``health.diverged`` says so.
     """
     tuning = tuning_for(aircraft) if tuning is None else tuning
-    if maneuver.n < 3:
-        raise EstimationError(f"{maneuver.name}: {maneuver.n} samples; the filter needs at least 3")
+    dt = float(np.median(np.diff(maneuver.t))) if maneuver.n > 1 else 0.0
+    trim = _trim_mask(maneuver, tuning)
+    window = max(1, int(round(tuning.health.window_seconds / dt))) if dt > 0 else 1
+    after_trim = int(np.count_nonzero(~trim))
+    if after_trim < window:
+        raise EstimationError(
+            f"{maneuver.name}: {after_trim} samples after the {maneuver.t[trim][-1] - maneuver.t[0] + dt:g} s trim segment; "
+            f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
+        )
     try:
-        channels = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
+        available = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
     except ValueError as e:
         raise EstimationError(f"{maneuver.name}: {e}") from None
+    # a channel without a single value carries no information: left out, and said so
+    channels = tuple(c for c in available if np.isfinite(maneuver[c]).any())
+    dropped = tuple(c for c in available if c not in channels)
     layout = aircraft.layout
     mm = measurements.measurement_model(aircraft, channels, layout)
     dp = mm.dynamics
-    dt = float(np.median(np.diff(maneuver.t)))
     x0 = initial_state(maneuver, aircraft, layout, tuning)
     model = EKFModel(
         f=lambda x: dynamics.f(0.0, x, None, dp),
@@ -312,8 +348,9 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         wrapped=np.array([c in measurements.WRAPPED_CHANNELS for c in channels]),
     )
     z = maneuver.stack(channels)
-    if "theta" in channels:
-        near_vertical = np.abs(maneuver["theta"]) > np.radians(ATTITUDE_GATE_DEG)
+    if "phi" in channels or "psi" in channels:
+        theta = maneuver["theta"] if "theta" in maneuver else np.full(maneuver.n, np.nan)
+        near_vertical = ~(np.abs(theta) <= np.radians(ATTITUDE_GATE_DEG))  # an unknown pitch counts as vertical
         for c in ("phi", "psi"):
             if c in channels:
                 z[near_vertical, channels.index(c)] = np.nan
@@ -328,5 +365,6 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         x=sm.x, sigma=sm.sigma, x_filter=fr.x_post,
         sigma_filter=np.sqrt(np.diagonal(fr.P_post, axis1=1, axis2=2)),
         innovation=fr.innovation, innovation_sigma=fr.innovation_sigma, health=health, maneuver=maneuver,
+        dropped_channels=dropped,
         filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,
     )

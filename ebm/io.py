@@ -61,6 +61,8 @@ __all__ = [
 
 _HEADER_RE = re.compile(r"^\s*([^\[\]]*?)\s*(?:\[\s*([^\[\]]*?)\s*\])?\s*$")
 _META_RE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:\s?(.*)$")
+#: A maneuver name (it becomes a file name in results): no path separators, no leading dot.
+_NAME_RE = re.compile(r"^[A-Za-z0-9_+-][A-Za-z0-9._+-]*$")
 #: Largest share of empty cells (missing samples) a required measurement channel may have.
 MAX_MISSING_SHARE = 0.5
 #: Angle channels whose values cannot exceed pi in magnitude (so a larger value in rad is degrees).
@@ -270,6 +272,11 @@ def parse_maneuver_log(
         else:
             text_cols[name] = tuple(row[j] for row in cells)
 
+    if "maneuver" in metadata and not _NAME_RE.match(metadata["maneuver"]):
+        raise LogError(
+            source, f"metadata maneuver = '{metadata['maneuver'][:60]}': a maneuver name is letters, digits and . _ + - "
+            "(it names result files)", line=meta_lines["maneuver"],
+        )
     if "trim_seconds" in metadata:
         try:
             trim = float(metadata["trim_seconds"])

@@ -28,7 +28,7 @@ __all__ = [
 
 #: Channels every log must carry, besides at least one ``alpha_<id>`` and one ``beta_<id>``.
 REQUIRED_CHANNELS: tuple[str, ...] = ("t", "ax", "ay", "az", "p", "q", "r", "V", "h", "de", "da", "dr")
-#: Optional attitude reference (used only to initialise the filter).
+#: Optional attitude reference (initialises the filter; measured when the aircraft file's filter asks).
 ATTITUDE_CHANNELS: tuple[str, ...] = ("phi", "theta", "psi")
 #: Length of the trim segment at the start of a log when its metadata has no ``trim_seconds`` [s].
 DEFAULT_TRIM_SECONDS = 2.0

@@ -146,7 +146,7 @@ def test_estimate_reports_a_diverged_log_and_exits_1(simulated, tmp_path, capsys
     code = main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1 and "diverged" in err and "no smoothed file" in err
-    assert not (res / "smoothed").exists() and (res / "innovations" / "02-dutch-roll.csv").exists()
+    assert not (res / "smoothed" / "02-dutch-roll.csv").exists() and (res / "innovations" / "02-dutch-roll.csv").exists()
 
 
 def test_estimate_refuses_an_unreadable_log_cleanly(tmp_path, capsys):
@@ -156,3 +156,41 @@ def test_estimate_refuses_an_unreadable_log_cleanly(tmp_path, capsys):
     code = main(["estimate", "--aircraft", "schweizer-2-32", str(bad), "--out", str(tmp_path / "o"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1 and "broken.csv" in err and "semicolons" in err and "Traceback" not in err
+
+
+def test_estimate_refuses_duplicate_maneuver_names_and_a_file_as_out(simulated, tmp_path, capsys):
+    """Two logs of the same maneuver, or --out naming a file: exit 2 before any work, naming the problem."""
+    out, _ = simulated
+    log = out / "logs" / "01-elevator-pumping.csv"
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes(log.read_bytes())
+    with pytest.raises(SystemExit) as e:
+        main(["estimate", "--aircraft", str(out / "aircraft.json"), str(log), str(copy), "--out", str(tmp_path / "o")])
+    assert e.value.code == 2 and "both maneuver '01-elevator-pumping'" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(SystemExit) as e:
+        main(["estimate", "--aircraft", "schweizer-2-32", str(log), "--out", str(afile)])
+    assert e.value.code == 2 and "is a file, not a folder" in capsys.readouterr().err
+
+
+def test_a_diverged_rerun_removes_the_old_smoothed_file(simulated, tmp_path, capsys):
+    """With --force, a maneuver that now diverges loses its earlier smoothed file instead of keeping a stale one."""
+    out, _ = simulated
+    log = out / "logs" / "02-dutch-roll.csv"
+    res = tmp_path / "est"
+    assert main(["estimate", "--aircraft", str(out / "aircraft.json"), str(log), "--out", str(res), "--quiet"]) == 0
+    assert (res / "smoothed" / "02-dutch-roll.csv").exists()
+    lines = log.read_text().splitlines()
+    header_at = [i for i, l in enumerate(lines) if not l.startswith("#")][0]
+    j = lines[header_at].split(",").index("alpha_r [rad]")
+    k = lines[header_at].split(",").index("alpha_l [rad]")
+    for i in range(header_at + 1, len(lines)):
+        cells = lines[i].split(",")
+        cells[j], cells[k] = repr(-float(cells[j])), repr(-float(cells[k]))
+        lines[i] = ",".join(cells)
+    bad = tmp_path / "02-dutch-roll.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet", "--force"]) == 1
+    assert not (res / "smoothed" / "02-dutch-roll.csv").exists()
+    assert "diverged" in capsys.readouterr().err

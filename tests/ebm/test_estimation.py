@@ -170,6 +170,53 @@ def test_tuning_overrides_from_the_aircraft_file():
     assert t.rk4_substeps == 5
     assert _P0(S, t)[S.index("u"), S.index("u")] == pytest.approx(2.5**2)
     assert _Q(S, ac, t, 0.05)[S.index("M_ddot"), S.index("M_ddot")] == 123.0
-    # the derived default: sigma^2 dt (2 pi f_b)^6 for the force states
-    q = _Q(S, ac, t, 0.05)[S.index("X_ddot"), S.index("X_ddot")]
-    assert q == pytest.approx(ac.sensors.accelerometer_sigma**2 * 0.05 * (2 * np.pi * t.force_bandwidth_hz) ** 6)
+
+
+
+def test_default_gauss_markov_noise_gives_the_stated_filter_bandwidth():
+    """A triple integrator measured with the accelerometer's noise every 0.05 s, with the default Q: the
+    steady-state Kalman-Bucy filter (scipy's Riccati solver) has its poles at 2 pi f_b (Butterworth radius)."""
+    from scipy.linalg import solve_continuous_are
+
+    from ebm.builtin_aircraft import builtin_aircraft
+    from ebm.estimation import _Q
+
+    ac = builtin_aircraft()
+    t = tuning_for(ac)
+    S = ac.layout
+    dt = 0.05
+    q = _Q(S, ac, t, dt)[S.index("X_ddot"), S.index("X_ddot")]
+    A = np.diag([1.0, 1.0], k=1)
+    C = np.array([[1.0, 0.0, 0.0]])
+    r = ac.sensors.accelerometer_sigma**2 * dt  # continuous-equivalent density of the sampled noise
+    P = solve_continuous_are(A.T, C.T, np.diag([0.0, 0.0, q]), np.array([[r]]))
+    poles = np.linalg.eigvals(A - P @ C.T @ C / r)
+    assert np.allclose(np.abs(poles), 2 * np.pi * t.force_bandwidth_hz, rtol=1e-6)
+
+
+def test_a_channel_without_values_is_left_out_and_a_short_log_refused(default_campaign):
+    """An all-empty optional channel is dropped (and said so); a log no longer than trim + 1 s is refused."""
+    from ebm.estimation import EstimationError
+
+    c = default_campaign
+    m = c.maneuvers[0].log
+    sh = estimate(_with(m, pdot=np.full(m.n, np.nan), alpha_l=np.full(m.n, np.nan)), c.aircraft)
+    assert sh.dropped_channels == ("pdot", "alpha_l") and "pdot" not in sh.channels and not sh.health.diverged
+    short = Maneuver(m.name, m.t[:70], {k: v[:70] for k, v in m.channels.items()}, m.units, m.metadata)
+    with pytest.raises(EstimationError, match="samples after the .* trim segment"):
+        estimate(short, c.aircraft)
+
+
+def test_attitude_reference_is_gated_where_the_pitch_is_unknown_or_near_vertical(default_campaign):
+    """With the attitude reference on, phi and psi are not used where theta is missing or beyond 70 deg."""
+    c = default_campaign
+    loop = c.maneuvers[-1].log
+    theta = loop["theta"].copy()
+    theta[100:110] = np.nan
+    sh = estimate(_with(loop, theta=theta), c.aircraft, tuning_for(c.aircraft, use_attitude_reference=True), keep_filter=True)
+    used = sh.filter_result.used
+    j_phi, j_psi = sh.channels.index("phi"), sh.channels.index("psi")
+    gated = ~(np.abs(theta) <= np.radians(70.0))
+    assert gated[100:110].all() and gated.sum() > 20
+    assert not used[gated, j_phi].any() and not used[gated, j_psi].any()
+    assert used[~gated, j_phi].all()

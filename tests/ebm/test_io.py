@@ -662,3 +662,9 @@ def test_line_numbers_count_quoted_newlines(tmp_path):
     cols["t"] = ["0.0", "0.1", "0.1"]
     text = csv_of(cols)
     refused(put(tmp_path, text), "repeats", line=5, column="t")
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "a/b", "..", ".hidden", "x\\\\y"])
+def test_a_maneuver_name_that_would_escape_the_results_folder_is_refused(tmp_path, name):
+    """The '# maneuver:' name becomes a file name: separators, '..' and a leading dot are refused naming the line."""
+    refused(put(tmp_path, f"# maneuver: {name}\n" + VALID), "maneuver name", line=1)
