@@ -30,3 +30,8 @@ def random_state(layout, rng):
 def max_relative_error(analytic, numeric):
     """max |A - N| / max |A| (the error relative to the Jacobian's scale)."""
     return float(np.max(np.abs(analytic - numeric)) / np.max(np.abs(analytic)))
+
+
+def worst_jacobian_error(fun, jac, states) -> float:
+    """Largest :func:`max_relative_error` of ``jac(x)`` against central differences of ``fun`` over ``states``."""
+    return max(max_relative_error(jac(x), central_difference(fun, x)) for x in states)

@@ -6,7 +6,7 @@ from ebm import dynamics as D
 from ebm.builtin_aircraft import builtin_aircraft
 from ebm.frames import dcm_body_from_ned, quat_derivative
 
-from .jacobian_check import central_difference, max_relative_error, random_state
+from .jacobian_check import random_state, worst_jacobian_error
 
 
 def _aircraft(name="schweizer-2-32", H=(0.0, 0.0, 0.0)):
@@ -18,12 +18,8 @@ def test_jacobian_matches_central_differences_at_100_states(name, H):
     """F of Eq. (21) equals the central-difference Jacobian of f at 100 random states (< 1e-6 relative)."""
     params = D.DynamicsParams.from_aircraft(_aircraft(name, H))
     rng = np.random.default_rng(11)
-    worst = 0.0
-    for _ in range(100):
-        x = random_state(params.layout, rng)
-        F = D.jacobian(0.0, x, None, params)
-        Fn = central_difference(lambda z: D.f(0.0, z, None, params), x)
-        worst = max(worst, max_relative_error(F, Fn))
+    states = [random_state(params.layout, rng) for _ in range(100)]
+    worst = worst_jacobian_error(lambda z: D.f(0.0, z, None, params), lambda z: D.jacobian(0.0, z, None, params), states)
     assert worst < 1e-6
 
 

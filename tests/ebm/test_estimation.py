@@ -72,7 +72,7 @@ def test_attitude_is_recovered(estimated):
     draw, is where that shows. Heading is unobservable with these sensors and is not judged.
     """
     tilts = []
-    for m, sh, truth in estimated:
+    for _, sh, truth in estimated:
         q_true = np.stack([truth[f"q{k}"] for k in range(4)], axis=-1)
         tilt = _tilt_deg(sh.x[:, sh.layout.QUAT], q_true)
         tilts.append(np.sqrt(np.mean(tilt**2)))

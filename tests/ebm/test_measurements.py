@@ -6,7 +6,7 @@ from ebm import measurements as Mm
 from ebm.builtin_aircraft import builtin_aircraft
 from ebm.dynamics import angular_acceleration
 
-from .jacobian_check import central_difference, max_relative_error, random_state
+from .jacobian_check import central_difference, max_relative_error, random_state, worst_jacobian_error
 
 ALL_2_32 = ["ax", "ay", "az", "pdot", "qdot", "rdot", "p", "q", "r", "V", "alpha_r", "alpha_l", "beta_r", "h"]
 
@@ -21,12 +21,8 @@ def test_jacobian_matches_central_differences_at_100_states(name, channels):
     ac = builtin_aircraft(name).replace(engine_angular_momentum=(800.0, 30.0, -50.0))
     model = Mm.measurement_model(ac, channels)
     rng = np.random.default_rng(21)
-    worst = 0.0
-    for _ in range(100):
-        x = random_state(model.layout, rng)
-        H = Mm.jacobian(0.0, x, None, model)
-        Hn = central_difference(lambda z: Mm.h(0.0, z, None, model), x)
-        worst = max(worst, max_relative_error(H, Hn))
+    states = [random_state(model.layout, rng) for _ in range(100)]
+    worst = worst_jacobian_error(lambda z: Mm.h(0.0, z, None, model), lambda z: Mm.jacobian(0.0, z, None, model), states)
     assert worst < 1e-6
 
 
