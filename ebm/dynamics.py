@@ -113,6 +113,22 @@ class DynamicsParams:
     constants: InertiaConstants
     g: float = G0
 
+    def __post_init__(self):
+        # the state-independent entries of F (Gauss-Markov shifts, force and moment couplings, gyroscopic
+        # terms), filled once: the filter evaluates F thousands of times per maneuver
+        S, c = self.layout, self.constants
+        T = np.zeros((S.n, S.n))
+        T[S.IU, S.IX] = T[S.IV, S.IY] = T[S.IW, S.IZ] = 1.0
+        T[S.RATES, S.RATES] = c.gyro
+        T[S.IP, S.IL], T[S.IP, S.IN] = 1.0, c.C4
+        T[S.IQ, S.IM] = 1.0
+        T[S.IR, S.IL], T[S.IR, S.IN] = c.C11, 1.0
+        gm = np.arange(S.n)[S.GM]
+        T[gm[0::3], gm[1::3]] = 1.0
+        T[gm[1::3], gm[2::3]] = 1.0
+        T.setflags(write=False)
+        object.__setattr__(self, "_F_template", T)
+
     @classmethod
     def from_aircraft(cls, aircraft: Aircraft, layout: StateLayout | None = None, g: float = G0) -> "DynamicsParams":
         """Parameters of ``aircraft`` (layout from its vanes unless given)."""
@@ -237,6 +253,8 @@ def f(t, x, u, params: DynamicsParams) -> np.ndarray:
     """
     S = params.layout
     x = _check_x(x, S)
+    if x.ndim == 1:
+        return _f_one(x, params)
     g = params.g
     (u_, v, w), (p, q, r), (q0, q1, q2, q3) = _unpack(x, S)
     X, Y, Z = np.moveaxis(x[..., S.FORCES], -1, 0)
@@ -256,6 +274,33 @@ def f(t, x, u, params: DynamicsParams) -> np.ndarray:
     return xdot  # calibrations (Eq. 7) and augmented states stay zero here
 
 
+def _f_one(x: np.ndarray, params: DynamicsParams) -> np.ndarray:
+    """:func:`f` of one sample (n_x,) in floats (the filter's inner loop)."""
+    S, c, g = params.layout, params.constants, params.g
+    u_, v, w, p, q, r, q0, q1, q2, q3 = x[: S.ZPOS].tolist()
+    X, Y, Z, L, M, N = x[S.FM].tolist()
+    G = c.gyro
+    c13 = 2.0 * (q1 * q3 - q0 * q2)
+    c23 = 2.0 * (q2 * q3 + q0 * q1)
+    c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    xdot = np.zeros(S.n)
+    xdot[: S.ZPOS + 1] = [
+        r * v - q * w + g * c13 + X,  # Eq. (2)
+        p * w - r * u_ + g * c23 + Y,
+        q * u_ - p * v + g * c33 + Z,
+        c.C1 * p * q + c.C2 * q * r + L + c.C4 * N + G[0, 0] * p + G[0, 1] * q + G[0, 2] * r,
+        c.C5 * p * r + c.C6 * (r * r - p * p) + M + G[1, 0] * p + G[1, 1] * q + G[1, 2] * r,
+        c.C8 * p * q + c.C9 * q * r + c.C11 * L + N + G[2, 0] * p + G[2, 1] * q + G[2, 2] * r,
+        0.5 * (-p * q1 - q * q2 - r * q3),  # Eq. (3)
+        0.5 * (p * q0 + r * q2 - q * q3),
+        0.5 * (q * q0 - r * q1 + p * q3),
+        0.5 * (r * q0 + q * q1 - p * q2),
+        c13 * u_ + c23 * v + c33 * w,  # Eq. (5)
+    ]
+    xdot[S.GM] = _gm_shift(x[S.GM])  # Eq. (6b)
+    return xdot
+
+
 def _gm_shift(gm: np.ndarray) -> np.ndarray:
     out = np.zeros_like(gm)
     out[..., 0::3] = gm[..., 1::3]
@@ -263,10 +308,48 @@ def _gm_shift(gm: np.ndarray) -> np.ndarray:
     return out
 
 
+def _jacobian_one(x: np.ndarray, params: DynamicsParams) -> np.ndarray:
+    """:func:`jacobian` of one sample (n_x,): the constant template plus the state-dependent entries in floats."""
+    S, c, g = params.layout, params.constants, params.g
+    u_, v, w, p, q, r, q0, q1, q2, q3 = x[: S.ZPOS].tolist()
+    F = params._F_template.copy()
+    # kinetic equations
+    F[S.IU, S.IV], F[S.IU, S.IW], F[S.IU, S.IQ], F[S.IU, S.IR] = r, -q, -w, v
+    F[S.IV, S.IU], F[S.IV, S.IW], F[S.IV, S.IP], F[S.IV, S.IR] = -r, p, w, -u_
+    F[S.IW, S.IU], F[S.IW, S.IV], F[S.IW, S.IP], F[S.IW, S.IQ] = q, -p, -v, u_
+    d13 = (-2 * q2, 2 * q3, -2 * q0, 2 * q1)
+    d23 = (2 * q1, 2 * q0, 2 * q3, 2 * q2)
+    d33 = (2 * q0, -2 * q1, -2 * q2, 2 * q3)
+    F[S.IU, S.QUAT] = [g * a for a in d13]
+    F[S.IV, S.QUAT] = [g * a for a in d23]
+    F[S.IW, S.QUAT] = [g * a for a in d33]
+    F[S.IP, S.IP] += c.C1 * q
+    F[S.IP, S.IQ] += c.C1 * p + c.C2 * r
+    F[S.IP, S.IR] += c.C2 * q
+    F[S.IQ, S.IP] += c.C5 * r - 2.0 * c.C6 * p
+    F[S.IQ, S.IR] += c.C5 * p + 2.0 * c.C6 * r
+    F[S.IR, S.IP] += c.C8 * q
+    F[S.IR, S.IQ] += c.C8 * p + c.C9 * r
+    F[S.IR, S.IR] += c.C9 * q
+    # quaternion kinematics
+    hp, hq, hr = 0.5 * p, 0.5 * q, 0.5 * r
+    F[S.QUAT, S.QUAT] = [[0.0, -hp, -hq, -hr], [hp, 0.0, hr, -hq], [hq, -hr, 0.0, hp], [hr, hq, -hp, 0.0]]
+    F[S.QUAT, S.RATES] = [[-0.5 * q1, -0.5 * q2, -0.5 * q3], [0.5 * q0, -0.5 * q3, 0.5 * q2],
+                          [0.5 * q3, 0.5 * q0, -0.5 * q1], [-0.5 * q2, 0.5 * q1, 0.5 * q0]]
+    # altitude rate
+    F[S.ZPOS, S.IU] = 2.0 * (q1 * q3 - q0 * q2)
+    F[S.ZPOS, S.IV] = 2.0 * (q2 * q3 + q0 * q1)
+    F[S.ZPOS, S.IW] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    F[S.ZPOS, S.QUAT] = [u_ * a + v * b + w * d for a, b, d in zip(d13, d23, d33)]
+    return F
+
+
 def jacobian(t, x, u, params: DynamicsParams) -> np.ndarray:
     """Analytic ``F = df/dx`` of :func:`f`, Eq. (21), shape ``(..., n_x, n_x)``."""
     S = params.layout
     x = _check_x(x, S)
+    if x.ndim == 1:
+        return _jacobian_one(x, params)
     g = params.g
     (u_, v, w), (p, q, r), (q0, q1, q2, q3) = _unpack(x, S)
     (c13, c23, c33), (dc13, dc23, dc33) = _gravity_direction(q0, q1, q2, q3)
