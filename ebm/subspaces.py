@@ -19,7 +19,7 @@ import numpy as np
 
 from .aircraft import SubspaceConfig
 
-__all__ = ["SubspaceGrid", "SampleCounts"]
+__all__ = ["SubspaceGrid", "SampleCounts", "SubspaceSamples", "fold", "partition"]
 
 
 @dataclass(frozen=True)
@@ -110,3 +110,79 @@ class SampleCounts:
             f"{self.cells_with_at_least(10)} of {n_a * n_b} subspaces hold >= 10 samples"
         )
         return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------
+# sorting the samples of all maneuvers into the subspaces
+
+
+@dataclass(frozen=True)
+class SubspaceSamples:
+    """The samples of one subspace, merged over maneuvers (lateral quantities mirrored where beta < 0 was folded).
+
+    ``data`` maps each quantity of the coefficient histories to an array (n,);
+    ``maneuver`` (n,) names the maneuver of each sample.
+    """
+
+    id: str
+    alpha_range: tuple[float, float]  # [rad]
+    beta_range: tuple[float, float]  # [rad], of |beta| when folded
+    data: dict
+    maneuver: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.maneuver.size
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """(alpha, beta) at the middle of the subspace [rad]."""
+        return 0.5 * sum(self.alpha_range), 0.5 * sum(self.beta_range)
+
+
+def fold(data: dict, odd=None) -> dict:
+    """Mirror the sideslip-antisymmetric quantities of the samples with beta < 0 (fold onto |beta|).
+
+    For a laterally symmetric aircraft the flight at -beta with mirrored rates
+    and lateral controls is the mirror image of the flight at +beta: CY, Cl, Cn
+    (and p_hat, r_hat, da, dr, the side force CC) change sign, the
+    longitudinal quantities do not.
+    """
+    from .coefficients import LATERAL_ODD
+
+    odd = LATERAL_ODD if odd is None else odd
+    neg = data["beta"] < 0
+    out = dict(data)
+    for k in odd:
+        if k in out:
+            out[k] = np.where(neg, -out[k], out[k])
+    return out
+
+
+def partition(histories, grid: SubspaceGrid) -> dict[str, SubspaceSamples]:
+    """Sort the samples of coefficient histories (:class:`ebm.coefficients.CoefficientHistory`) into ``grid``.
+
+    With ``grid.fold_sideslip`` negative sideslip is folded (:func:`fold`).
+    Only subspaces that receive samples appear; samples outside the grid are dropped.
+    """
+    names = sorted(set.intersection(*(set(h.data) for h in histories)))
+    merged = {k: np.concatenate([h.data[k] for h in histories]) for k in names}
+    maneuver = np.concatenate([np.full(h.n, h.maneuver, dtype=object) for h in histories])
+    if grid.fold_sideslip:
+        merged = fold(merged)
+    i, j = grid.locate(merged["alpha"], merged["beta"])
+    out = {}
+    n_b, n_a = grid.shape
+    for bi in range(n_b):
+        for aj in range(n_a):
+            sel = (i == bi) & (j == aj)
+            if sel.any():
+                sid = grid.subspace_id(bi, aj)
+                out[sid] = SubspaceSamples(
+                    id=sid,
+                    alpha_range=(float(grid.alpha_edges[aj]), float(grid.alpha_edges[aj + 1])),
+                    beta_range=(float(grid.beta_edges[bi]), float(grid.beta_edges[bi + 1])),
+                    data={k: v[sel] for k, v in merged.items()},
+                    maneuver=maneuver[sel],
+                )
+    return out

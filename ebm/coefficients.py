@@ -1,0 +1,105 @@
+"""Aerodynamic coefficients and regressors from a smoothed history (paper, "Multivariate Regression ...").
+
+"Time histories of C_X, C_Y, C_Z, C_l, C_m, C_n are derived from the smoothed
+estimates of X, Y, Z, L, M, and N with V computed from the smoothed estimates
+of (u, v, w) and air density rho computed from the smoothed estimates of h."
+
+* ``CX..Cn``: the inverse of the definitions under Eq. (2)
+  (:func:`ebm.dynamics.coefficients_from_specific`), moments about the
+  aircraft's ``aero_reference``; their standard deviations from those of X..N.
+* ``alpha = atan2(w, u)``, ``beta = asin(v / V)`` (the usual definition, used
+  in the model's tables) and ``beta_vane = atan2(v, u)`` (the paper's vane
+  definition, Eq. 17).
+* ``p_hat = p b / 2V``, ``q_hat = q c / 2V``, ``r_hat = r b / 2V`` from the
+  smoothed rates, ``alpha_dot`` from the smoothed u_dot, w_dot of Eq. (2),
+  ``alpha_dot_hat = alpha_dot c / 2V``.
+* ``CL``, ``CD``, ``CC`` (lift, drag, side force) through the body-to-wind
+  transformation ``(-CD, CC, -CL) = C_wb (CX, CY, CZ)``.
+* the controls, as logged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .aircraft import Aircraft
+from .atmosphere import density
+from .dynamics import DynamicsParams, coefficients_from_specific, f
+from .frozen import FrozenMap
+
+__all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "COEFFICIENTS", "LATERAL_ODD"]
+
+#: The six body-axis coefficients.
+COEFFICIENTS: tuple[str, ...] = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
+#: Quantities that change sign with sideslip (mirrored when negative beta is folded onto |beta|).
+LATERAL_ODD: tuple[str, ...] = ("beta", "beta_vane", "p_hat", "r_hat", "da", "dr", "CY", "Cl", "Cn", "CC")
+
+
+def body_to_wind(CX, CY, CZ, alpha, beta):
+    """Wind-axis lift, drag and side-force coefficients ``(CL, CD, CC)`` of body-axis ``CX, CY, CZ``.
+
+    Inverse of :func:`ebm.flighttest.aero.wind_to_body`: ``(-CD, CC, -CL) = C_wb (CX, CY, CZ)``,
+    wind axes rotated from body by alpha about y, then beta about z.
+    """
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    xw = CX * ca * cb + CY * sb + CZ * sa * cb
+    yw = -CX * ca * sb + CY * cb - CZ * sa * sb
+    zw = -CX * sa + CZ * ca
+    return -zw, -xw, yw
+
+
+@dataclass(frozen=True)
+class CoefficientHistory:
+    """Coefficients and regressors of one maneuver, time first: every entry of ``data`` has shape (N,).
+
+    ``data`` keys: t, alpha, beta, beta_vane, V, qbar, rho, p_hat, q_hat, r_hat, alpha_dot,
+    alpha_dot_hat, CX..Cn, sigma_CX..sigma_Cn, CL, CD, CC, and one entry per control.
+    """
+
+    maneuver: str
+    data: FrozenMap
+    controls: tuple[str, ...]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    @property
+    def n(self) -> int:
+        return len(self.data["t"])
+
+
+def coefficient_history(sh, aircraft: Aircraft) -> CoefficientHistory:
+    """The :class:`CoefficientHistory` of a smoothed history ``sh`` (:class:`ebm.estimation.SmoothedHistory`)."""
+    S = sh.layout
+    x = sh.x
+    u, v, w = x[:, S.VEL].T
+    p, q, r = x[:, S.RATES].T
+    V = np.sqrt(u * u + v * v + w * w)
+    rho = density(-x[:, S.ZPOS], check=False)
+    qbar = 0.5 * rho * V * V
+    alpha = np.arctan2(w, u)
+    beta = np.arcsin(np.clip(v / V, -1.0, 1.0))
+    xdot = f(0.0, x, None, DynamicsParams.from_aircraft(aircraft, S))
+    udot, _, wdot = xdot[:, S.VEL].T
+    alpha_dot = (u * wdot - w * udot) / (u * u + w * w)
+    fm = x[:, S.FM]
+    C = coefficients_from_specific(fm, qbar, aircraft)
+    # standard deviations: through the linear map fm -> C at fixed qbar (independent states assumed)
+    sig_fm = sh.sigma[:, S.FM]
+    J = np.stack([coefficients_from_specific(np.eye(6)[k] * np.ones((x.shape[0], 1)), qbar, aircraft) for k in range(6)], -1)
+    sigma_C = np.sqrt(np.einsum("nij,nj->ni", J**2, sig_fm**2))
+    half = 0.5 / V
+    data = {
+        "t": sh.t, "alpha": alpha, "beta": beta, "beta_vane": np.arctan2(v, u), "V": V, "qbar": qbar, "rho": rho,
+        "p_hat": p * aircraft.span * half, "q_hat": q * aircraft.chord * half, "r_hat": r * aircraft.span * half,
+        "alpha_dot": alpha_dot, "alpha_dot_hat": alpha_dot * aircraft.chord * half,
+    }
+    for k, name in enumerate(COEFFICIENTS):
+        data[name] = C[:, k]
+        data[f"sigma_{name}"] = sigma_C[:, k]
+    data["CL"], data["CD"], data["CC"] = body_to_wind(C[:, 0], C[:, 1], C[:, 2], alpha, beta)
+    controls = tuple(c for c in aircraft.controls if c in sh.maneuver)
+    for c in controls:
+        data[c] = np.asarray(sh.maneuver[c], dtype=float)
+    return CoefficientHistory(maneuver=sh.name, data=FrozenMap(data), controls=controls)

@@ -1,0 +1,331 @@
+"""Step two of EBM: stepwise multiple regression per subspace, Eqs. (37)-(41).
+
+Model of one coefficient y in one subspace, Eq. (37)::
+
+    y = theta_0 + sum_j theta_j T_j(x) + eps
+
+with regressor terms ``T_j`` built from the subspace's samples:
+
+* a first-order term is a centred variable, ``x - mean(x)`` (the paper's
+  "centering of data");
+* a second-order term (``alpha^2``, ``alpha*q_hat``, ...) is the product of
+  centred variables, orthogonalised against the intercept and its own
+  first-order factors over the subspace's samples (the paper's "orthogonal
+  polynomials": ``(alpha - mean)^2`` minus its projection on ``1`` and
+  ``alpha - mean``).  Each term keeps the constants that define it, so it can
+  be evaluated anywhere.
+
+Every term has zero mean over the subspace, so ``theta_0`` is the mean
+coefficient and ``theta_j`` of a first-order term is the derivative at the
+subspace mean: Eq. (42), ``C = C_mean + C_alpha (alpha - alpha_mean) + ...``.
+
+Least squares (Eq. 38) by a QR factorisation, the parameter covariance
+``s^2 (X^T X)^-1`` (Eq. 39) from the triangular factor, ``s^2`` by Eq. (40).
+
+Stepwise selection (forward-backward, partial F): the linear alpha and beta
+terms are forced in (paper); then repeatedly the candidate with the largest
+partial F enters if F > ``f_enter``, and the term in the model with the
+smallest partial F leaves if F < ``f_remove`` (``f_remove < f_enter`` so
+the search cannot cycle).  Defaults and why: the samples of a subspace come
+from smoothed 20 Hz histories whose residuals are strongly autocorrelated, so
+the nominal F distribution overstates the evidence by roughly the
+correlation length in samples (about 5-10 here); the textbook 5 % thresholds
+(F of 4) would then admit spurious terms, and ``f_enter = 20``,
+``f_remove = 15`` correspond to about 4 at the effective sample size.
+
+A subspace with fewer than ``min_samples`` samples, or whose forced terms are
+ill-conditioned (condition number of the column-scaled design above
+``max_condition``), is reported as such and not fitted; a candidate that
+would make the design ill-conditioned is not admitted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg
+
+__all__ = ["Term", "TermFit", "Fit", "RegressionConfig", "stepwise", "ols", "design", "DEFAULT_CANDIDATES"]
+
+#: Candidate terms by default: variables and products (``*``) of variables; controls are added per aircraft.
+DEFAULT_CANDIDATES: tuple[str, ...] = (
+    "p_hat", "q_hat", "r_hat", "alpha_dot_hat",
+    "alpha*alpha", "beta*beta", "alpha*beta", "alpha*q_hat", "alpha*p_hat", "alpha*r_hat", "beta*p_hat", "beta*r_hat",
+)
+FORCED: tuple[str, ...] = ("alpha", "beta")
+
+
+@dataclass(frozen=True)
+class RegressionConfig:
+    """Stepwise-regression settings (module docstring for the defaults)."""
+
+    f_enter: float = 20.0
+    f_remove: float = 15.0
+    min_samples: int = 30
+    max_condition: float = 1e4
+    forced: tuple[str, ...] = FORCED
+    candidates: tuple[str, ...] = DEFAULT_CANDIDATES
+    control_products: tuple[str, ...] = ("alpha*de", "beta*da", "beta*dr")
+    max_terms: int = 12
+
+
+@dataclass(frozen=True)
+class Term:
+    """A regressor term: ``prod(x_f - m_f) - c0 - sum_f c_f (x_f - m_f)`` over its factors.
+
+    ``means`` are the factors' subspace means; ``ortho`` the orthogonalisation
+    constants (``c0`` then one per factor), zero for a first-order term.
+    ``bounds`` limit each factor when the term is evaluated away from its data:
+    the factor's range in the subspace widened by that range on each side (a
+    local polynomial is not extrapolated further than that).
+    """
+
+    name: str
+    factors: tuple[str, ...]
+    means: tuple[float, ...]
+    ortho: tuple[float, ...]
+    bounds: tuple[tuple[float, float], ...] = ()
+
+    def _clamp(self, k: int, x):
+        if not self.bounds:
+            return x
+        lo, hi = self.bounds[k]
+        return np.clip(x, lo, hi) if isinstance(x, np.ndarray) else min(max(x, lo), hi)
+
+    def value_at(self, point) -> float:
+        """The term at one point (a mapping of floats), in plain floats (the simulator's inner loop)."""
+        cent = [self._clamp(k, point[f]) - m for k, (f, m) in enumerate(zip(self.factors, self.means))]
+        if len(cent) == 1:
+            return cent[0]
+        v = 1.0
+        for c in cent:
+            v *= c
+        v -= self.ortho[0]
+        for c, x in zip(self.ortho[1:], cent):
+            v -= c * x
+        return v
+
+    def __call__(self, data) -> np.ndarray:
+        cent = [self._clamp(k, np.asarray(data[f], dtype=float)) - m for k, (f, m) in enumerate(zip(self.factors, self.means))]
+        v = np.prod(cent, axis=0) if len(cent) > 1 else cent[0].copy()
+        if len(self.factors) > 1:
+            v = v - self.ortho[0] - sum(c * x for c, x in zip(self.ortho[1:], cent))
+        return v
+
+    @classmethod
+    def build(cls, name: str, data) -> "Term":
+        """The term ``name`` ('alpha', 'alpha*q_hat', ...) centred and orthogonalised on ``data``."""
+        factors = tuple(name.split("*"))
+        means = tuple(float(np.mean(data[f])) for f in factors)
+        lo = [float(np.min(data[f])) for f in factors]
+        hi = [float(np.max(data[f])) for f in factors]
+        bounds = tuple((a - (b - a), b + (b - a)) for a, b in zip(lo, hi))
+        cent = [np.asarray(data[f], dtype=float) - m for f, m in zip(factors, means)]
+        if len(factors) == 1:
+            return cls(name, factors, means, (), bounds)
+        prod = np.prod(cent, axis=0)
+        # the distinct first-order factors (alpha*alpha has one)
+        uniq = []
+        for f, c in zip(factors, cent):
+            if f not in [u[0] for u in uniq]:
+                uniq.append((f, c))
+        basis = np.column_stack([np.ones(prod.size)] + [c for _, c in uniq])
+        coef, *_ = np.linalg.lstsq(basis, prod, rcond=None)
+        # expand to one constant per factor position (repeated factors share theirs)
+        per_factor = []
+        used = set()
+        for f in factors:
+            k = [u[0] for u in uniq].index(f)
+            per_factor.append(float(coef[1 + k]) if f not in used else 0.0)
+            used.add(f)
+        return cls(name, factors, means, (float(coef[0]), *per_factor), bounds)
+
+
+@dataclass(frozen=True)
+class TermFit:
+    """One fitted term: value, standard error (Eq. 39) and partial F (value^2 / se^2)."""
+
+    term: Term
+    value: float
+    se: float
+    partial_f: float
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A coefficient's fit in one subspace.
+
+    ``status`` is 'fitted', 'too few samples' or 'ill-conditioned' (then no terms).
+    ``intercept`` is the mean coefficient; ``terms`` the selected terms;
+    ``r2``, ``s2`` (Eq. 40), ``condition`` (of the column-scaled design), ``n`` samples.
+    """
+
+    coefficient: str
+    subspace: str
+    status: str
+    n: int
+    intercept: float = float("nan")
+    intercept_se: float = float("nan")
+    terms: tuple[TermFit, ...] = ()
+    r2: float = float("nan")
+    s2: float = float("nan")
+    condition: float = float("nan")
+    message: str = ""
+
+    def term(self, name: str) -> TermFit | None:
+        for t in self.terms:
+            if t.term.name == name:
+                return t
+        return None
+
+    def predict_one(self, point) -> float:
+        """Eq. (41) at one point (a mapping of floats)."""
+        y = self.intercept
+        for t in self.terms:
+            y += t.value * t.term.value_at(point)
+        return y
+
+    def predict(self, data) -> np.ndarray:
+        """Eq. (41): the fitted coefficient at the points of ``data`` (arrays by variable name)."""
+        n = len(next(iter(data.values())))
+        y = np.full(n, self.intercept)
+        for t in self.terms:
+            y = y + t.value * t.term(data)
+        return y
+
+
+@dataclass(frozen=True)
+class OLSResult:
+    """Least squares on a design matrix with an intercept column first."""
+
+    params: np.ndarray
+    bse: np.ndarray
+    s2: float
+    rss: float
+    r2: float
+    condition: float
+
+
+def design(terms, data) -> np.ndarray:
+    """The design matrix (n, 1 + len(terms)): an intercept column, then each term's values."""
+    n = len(data["alpha"])
+    return np.column_stack([np.ones(n)] + [t(data) for t in terms])
+
+
+def _scaled_condition(X: np.ndarray) -> float:
+    norms = np.linalg.norm(X, axis=0)
+    if np.any(norms == 0):
+        return float("inf")
+    return float(np.linalg.cond(X / norms))
+
+
+def ols(X: np.ndarray, y: np.ndarray) -> OLSResult:
+    """Eqs. (38)-(41) by QR: parameters, standard errors ``sqrt(diag(s^2 (X^T X)^-1))``, s^2, RSS, R^2."""
+    n, p = X.shape
+    Q, R = linalg.qr(X, mode="economic")
+    theta = linalg.solve_triangular(R, Q.T @ y)  # Eq. (38) without forming X^T X
+    resid = y - X @ theta
+    rss = float(resid @ resid)
+    dof = n - p
+    s2 = rss / dof if dof > 0 else float("nan")  # Eq. (40)
+    Rinv = linalg.solve_triangular(R, np.eye(p))
+    cov = s2 * (Rinv @ Rinv.T)  # Eq. (39): (X^T X)^-1 = R^-1 R^-T
+    tss = float(np.sum((y - y.mean()) ** 2))
+    return OLSResult(theta, np.sqrt(np.diag(cov)), s2, rss, 1.0 - rss / tss if tss > 0 else float("nan"),
+                     _scaled_condition(X))
+
+
+def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = RegressionConfig(),
+             controls: tuple[str, ...] = ()) -> Fit:
+    """Forward-backward stepwise regression of ``data[coefficient]`` in one subspace (module docstring)."""
+    y = np.asarray(data[coefficient], dtype=float)
+    n = y.size
+    if n < config.min_samples:
+        return Fit(coefficient, subspace, "too few samples", n,
+                   message=f"{n} samples, at least {config.min_samples} needed")
+    pool_names = [c for c in config.candidates] + list(controls) + [
+        c for c in config.control_products if all(f in data for f in c.split("*"))
+    ]
+    forced = [Term.build(name, data) for name in config.forced]
+    pool = []
+    for name in pool_names:
+        if name in config.forced or not all(f in data for f in name.split("*")):
+            continue
+        t = Term.build(name, data)
+        v = t(data)
+        if np.std(v) > 1e-12 * max(1.0, np.abs(v).max()):
+            pool.append(t)
+    X = design(forced, data)
+    cond = _scaled_condition(X)
+    if not np.isfinite(cond) or cond > config.max_condition:
+        return Fit(coefficient, subspace, "ill-conditioned", n, condition=cond,
+                   message=f"forced terms {', '.join(config.forced)} have condition number {cond:.3g} "
+                           f"(limit {config.max_condition:g}): too little variation in the subspace")
+    # the search works on the Gram matrix of all columns (intercept, forced, candidates; scaled to unit
+    # norm): a subset's RSS and condition number then cost a small Cholesky factorisation, not a refit
+    everything = list(forced) + pool
+    A = design(everything, data)
+    scale = np.linalg.norm(A, axis=0)
+    As = A / scale
+    G = As.T @ As
+    b = As.T @ y
+    yy = float(y @ y)
+    col = {id(t): k + 1 for k, t in enumerate(everything)}
+
+    def fit_rss(terms):
+        idx = [0] + [col[id(t)] for t in terms]
+        Gs = G[np.ix_(idx, idx)]
+        ev = np.linalg.eigvalsh(Gs)
+        c = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
+        if c > config.max_condition:
+            return None, c
+        beta = linalg.solve(Gs, b[idx], assume_a="pos")
+        return max(yy - float(b[idx] @ beta), 0.0), c
+
+    model = list(forced)
+    rss = fit_rss(model)[0]
+
+    for _ in range(4 * len(pool) + 4):
+        changed = False
+        # forward
+        best = None
+        if len(model) < config.max_terms:
+            for t in pool:
+                if t in model:
+                    continue
+                new_rss, _ = fit_rss(model + [t])
+                if new_rss is None:
+                    continue
+                dof = n - (len(model) + 2)
+                F = (rss - new_rss) / (new_rss / dof) if new_rss > 0 and dof > 0 else 0.0
+                if best is None or F > best[0]:
+                    best = (F, t, new_rss)
+        if best is not None and best[0] > config.f_enter:
+            model.append(best[1])
+            rss = best[2]
+            changed = True
+        # backward
+        worst = None
+        for t in model:
+            if t in forced:
+                continue
+            reduced = [u for u in model if u is not t]
+            new_rss, _ = fit_rss(reduced)
+            dof = n - (len(model) + 1)
+            F = (new_rss - rss) / (rss / dof) if rss > 0 and dof > 0 else np.inf
+            if worst is None or F < worst[0]:
+                worst = (F, t, new_rss)
+        if worst is not None and worst[0] < config.f_remove:
+            model.remove(worst[1])
+            rss = worst[2]
+            changed = True
+        if not changed:
+            break
+    res = ols(design(model, data), y)
+    terms = tuple(
+        TermFit(t, float(res.params[k + 1]), float(res.bse[k + 1]),
+                float((res.params[k + 1] / res.bse[k + 1]) ** 2) if res.bse[k + 1] > 0 else float("inf"))
+        for k, t in enumerate(model)
+    )
+    return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(res.bse[0]), terms,
+               res.r2, res.s2, res.condition)

@@ -1,0 +1,134 @@
+"""The validation simulation (paper, "Model Validation"): a 6-DOF flight of the identified model.
+
+"The simulation model starts with the measured initial condition and is
+driven by the measured input.  The ensuing state vector time history is
+transformed into a measurement vector history so that it can be compared with
+the flight data."
+
+The rigid body is Eqs. (2)-(5) of :mod:`ebm.dynamics` (u, v, w, p, q, r, the
+quaternion and z), with the specific forces and moments X..N given at every
+instant by the identified model (:class:`ebm.model.AeroModel`) through the
+definitions under Eq. (2), instead of by the Gauss-Markov states.  It starts
+from the smoothed state at the first sample and is driven by the logged
+controls (linear between samples); fourth-order Runge-Kutta with
+``substeps`` steps per sample.  An ``alpha_dot_hat`` term is resolved by one
+fixed-point pass (alpha_dot from the forces without it, then again).
+
+The predicted measurements are ``h`` of :mod:`ebm.measurements` at the
+simulated states, with the smoothed sensor calibrations.  A flight that
+leaves the envelope (airspeed below 3 m/s, |alpha| beyond 90 deg, a
+non-finite state) stops there, and the result says when.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dynamics, measurements
+from .aircraft import Aircraft
+from .atmosphere import density
+from .coefficients import COEFFICIENTS
+from .frames import quat_normalize
+from .model import AeroModel
+
+__all__ = ["Simulation", "simulate_model"]
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A validation flight: ``t`` (N,), ``x`` (N, n) estimation-layout states (X..N from the model),
+    ``y`` (N, m) predicted measurements in ``channels``; ``stopped_at`` the time it left the envelope, or None."""
+
+    name: str
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    channels: tuple[str, ...]
+    stopped_at: float | None
+    message: str
+
+
+def _controls_at(maneuver, names, t):
+    return {c: np.interp(t, maneuver.t, maneuver[c]) for c in names}
+
+
+def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 4) -> Simulation:
+    """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state."""
+    S = sh.layout
+    params = dynamics.DynamicsParams.from_aircraft(aircraft, S)
+    mm = measurements.measurement_model(aircraft, sh.channels, S)
+    m = sh.maneuver
+    controls = tuple(c for c in model.controls if c in m)
+    b, c_ = aircraft.span, aircraft.chord
+    kin = slice(0, S.ZPOS + 1)
+
+    def full_state(xk, t, alpha_dot):
+        """The estimation-layout state with X..N from the model at (xk, t)."""
+        x = sh.x[0].copy()  # calibrations (random constants) from the smoother
+        x[kin] = xk
+        u, v, w = xk[S.VEL]
+        p, q, r = xk[S.RATES]
+        V = float(np.sqrt(u * u + v * v + w * w))
+        rho = float(density(-xk[S.ZPOS], check=False))
+        pts = {"alpha": np.arctan2(w, u), "beta": np.arcsin(np.clip(v / V, -1, 1)),
+               "p_hat": p * b / (2 * V), "q_hat": q * c_ / (2 * V), "r_hat": r * b / (2 * V),
+               "alpha_dot_hat": alpha_dot * c_ / (2 * V)}
+        pts.update({k: float(v_) for k, v_ in _controls_at(m, controls, t).items()})
+        C = model.evaluate_one({k: float(v_) for k, v_ in pts.items()})
+        coeffs = np.array([C[k] for k in COEFFICIENTS])
+        x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft)
+        x[S.GM.start:S.GM.stop][1::3] = 0.0  # the derivative states play no part here
+        x[S.GM.start:S.GM.stop][2::3] = 0.0
+        return x
+
+    uses_alpha_dot = "alpha_dot_hat" in model.variables
+
+    def rates(xk, t):
+        x = full_state(xk, t, 0.0)
+        xd = dynamics.f(0.0, x, None, params)
+        if uses_alpha_dot:
+            u, _, w = xk[S.VEL]
+            ud, _, wd = xd[S.VEL]
+            x = full_state(xk, t, (u * wd - w * ud) / (u * u + w * w))
+            xd = dynamics.f(0.0, x, None, params)
+        return xd[kin], x
+
+    def inside(xk) -> bool:
+        u, v, w = xk[S.VEL]
+        V = np.sqrt(u * u + v * v + w * w)
+        return bool(np.all(np.isfinite(xk)) and V >= 3.0 and abs(np.arctan2(w, u)) <= np.pi / 2)
+
+    t = sh.t
+    N = t.size
+    xs = np.full((N, S.n), np.nan)
+    xk = sh.x[0, kin].copy()
+    stopped, message = None, "flew the whole maneuver"
+    with np.errstate(all="ignore"):  # a model that blows up is detected below and reported, not warned about
+        for k in range(N):
+            if inside(xk):
+                d, x_full = rates(xk, t[k])
+            if not inside(xk) or not np.all(np.isfinite(x_full)):
+                stopped = float(t[k - 1] if k else t[0])
+                message = f"the simulated flight left the envelope (V < 3 m/s, |alpha| > 90 deg or not finite) after t = {stopped:.2f} s"
+                break
+            xs[k] = x_full
+            if k == N - 1:
+                break
+            h = (t[k + 1] - t[k]) / substeps
+            tt = t[k]
+            for step in range(substeps):
+                k1 = d if step == 0 else rates(xk, tt)[0]
+                k2 = rates(xk + 0.5 * h * k1, tt + 0.5 * h)[0]
+                k3 = rates(xk + 0.5 * h * k2, tt + 0.5 * h)[0]
+                k4 = rates(xk + h * k3, tt + h)[0]
+                xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+                if not inside(xk):
+                    break
+                xk[S.QUAT] = quat_normalize(xk[S.QUAT])
+                tt += h
+    good = np.isfinite(xs).all(axis=1)
+    y = np.full((N, mm.n), np.nan)
+    if good.any():
+        y[good] = measurements.h(0.0, xs[good], None, mm)
+    return Simulation(sh.name, t, xs, y, mm.channels, stopped, message)

@@ -1,0 +1,84 @@
+"""Stepwise regression (Eqs. 37-41): agreement with statsmodels OLS, selection, forced terms, refusals."""
+import numpy as np
+import pytest
+import statsmodels.api as sm
+
+from ebm.regression import RegressionConfig, Term, design, ols, stepwise
+
+
+def _data(n=800, seed=0):
+    rng = np.random.default_rng(seed)
+    d = {"alpha": rng.uniform(0.10, 0.15, n), "beta": rng.normal(0.0, 0.02, n), "q_hat": rng.normal(0, 0.01, n),
+         "p_hat": rng.normal(0, 0.02, n), "r_hat": rng.normal(0, 0.02, n), "alpha_dot_hat": rng.normal(0, 0.004, n),
+         "de": rng.normal(-0.02, 0.03, n), "da": rng.normal(0, 0.03, n), "dr": rng.normal(0, 0.05, n)}
+    return d, rng
+
+
+def test_ols_equals_statsmodels_on_the_same_design():
+    """Values and standard errors of Eqs. (38)-(39) equal statsmodels OLS to 1e-10; s^2 and R^2 too."""
+    d, rng = _data()
+    terms = [Term.build(n, d) for n in ("alpha", "beta", "q_hat", "de", "alpha*alpha", "alpha*q_hat")]
+    X = design(terms, d)
+    y = 0.3 + 5.0 * d["alpha"] - 3.0 * d["q_hat"] + 0.4 * d["de"] + 20 * (d["alpha"] - 0.12) ** 2 + rng.normal(0, 0.01, len(d["alpha"]))
+    ours = ols(X, y)
+    ref = sm.OLS(y, X).fit()
+    assert np.allclose(ours.params, ref.params, rtol=1e-10, atol=1e-12)
+    assert np.allclose(ours.bse, ref.bse, rtol=1e-10, atol=1e-14)
+    assert ours.s2 == pytest.approx(ref.mse_resid, rel=1e-10) and ours.r2 == pytest.approx(ref.rsquared, rel=1e-10)
+
+
+def test_terms_are_centred_and_second_order_terms_orthogonal():
+    """Every term has zero mean; alpha^2 and alpha*q_hat are orthogonal to 1 and to their own factors."""
+    d, _ = _data()
+    a2 = Term.build("alpha*alpha", d)
+    aq = Term.build("alpha*q_hat", d)
+    al = Term.build("alpha", d)
+    q = Term.build("q_hat", d)
+    for t in (a2, aq, al, q):
+        assert abs(np.mean(t(d))) < 1e-12
+    assert abs(a2(d) @ al(d)) < 1e-9 * np.linalg.norm(a2(d)) * np.linalg.norm(al(d))
+    assert abs(aq(d) @ al(d)) < 1e-9 * np.linalg.norm(aq(d)) * np.linalg.norm(al(d))
+    assert abs(aq(d) @ q(d)) < 1e-9 * np.linalg.norm(aq(d)) * np.linalg.norm(q(d))
+    assert np.allclose(al(d), d["alpha"] - d["alpha"].mean())
+
+
+def test_stepwise_recovers_a_known_model():
+    """From a pool of 15 candidates the true terms are selected, with values within 3 SE, and nothing else."""
+    d, rng = _data(n=1500)
+    truth = {"alpha": 5.2, "beta": 0.0, "q_hat": -14.0, "de": -1.6, "alpha_dot_hat": -4.0}
+    y = -0.05 + sum(v * d[k] for k, v in truth.items()) + rng.normal(0, 0.002, 1500)
+    fit = stepwise("B4", "Cm", {**d, "Cm": y}, controls=("de", "da", "dr"))
+    names = {t.term.name for t in fit.terms}
+    assert names == {"alpha", "beta", "q_hat", "de", "alpha_dot_hat"}
+    for t in fit.terms:
+        assert abs(t.value - truth[t.term.name]) < 3 * t.se, t.term.name
+    assert fit.intercept == pytest.approx(np.mean(y)) and fit.status == "fitted" and fit.r2 > 0.99
+
+
+def test_alpha_and_beta_are_forced_in():
+    """A coefficient that does not depend on alpha or beta still carries both linear terms."""
+    d, rng = _data()
+    y = 0.4 * d["da"] + rng.normal(0, 0.001, len(d["alpha"]))
+    fit = stepwise("A1", "Cl", {**d, "Cl": y}, controls=("de", "da", "dr"))
+    assert [t.term.name for t in fit.terms][:2] == ["alpha", "beta"]
+    assert fit.term("da") is not None and fit.term("da").value == pytest.approx(0.4, rel=0.02)
+
+
+def test_too_few_samples_and_ill_conditioned_subspaces_are_reported_not_fitted():
+    """20 samples: 'too few samples'; constant alpha and beta: 'ill-conditioned', with the reason."""
+    d, _ = _data(n=20)
+    f = stepwise("E10", "CZ", {**d, "CZ": np.ones(20)})
+    assert f.status == "too few samples" and not f.terms and "30" in f.message
+    d, _ = _data(n=100)
+    flat = {**d, "beta": np.full(100, 0.01), "CZ": np.ones(100)}
+    f = stepwise("A1", "CZ", flat)
+    assert f.status == "ill-conditioned" and "condition number" in f.message
+
+
+def test_f_to_enter_controls_the_selection():
+    """A weak term enters with a low F-to-enter and stays out with the default one."""
+    d, rng = _data(n=1000)
+    y = 5 * d["alpha"] + 0.0045 * d["p_hat"] + rng.normal(0, 0.001, 1000)  # p_hat's partial F is ~ 7
+    loose = stepwise("A2", "CZ", {**d, "CZ": y}, RegressionConfig(f_enter=4.0, f_remove=3.0))
+    strict = stepwise("A2", "CZ", {**d, "CZ": y})
+    assert loose.term("p_hat") is not None and strict.term("p_hat") is None
