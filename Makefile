@@ -7,7 +7,7 @@ DEMO_OUT ?= demo-output
 .PHONY: demo test test-slow clean help
 
 help:
-	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign into $(DEMO_OUT)/"
+	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
 	@echo "make test       create .venv, install ebm with test extras, run the default test suite"
 	@echo "make test-slow  the slow tests only (marked 'slow')"
 	@echo "make clean      remove .venv and generated output"
@@ -27,7 +27,7 @@ $(VENV)/.installed-test: pyproject.toml $(VENV)/.python-ok
 	@touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(VENV)/bin/ebm simulate --out $(DEMO_OUT) --force
+	$(VENV)/bin/ebm demo --out $(DEMO_OUT) --force
 
 test: $(VENV)/.installed-test
 	$(PY) -m pytest

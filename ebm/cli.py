@@ -26,6 +26,53 @@ aerodynamic models.  Units are SI inside; files say their units in brackets.
 commands:
   simulate   make a synthetic flight-test campaign (logs + truth) to try the method on
   estimate   filter and smooth maneuver logs: states, forces, moments, sensor calibrations
+  run        estimation, modeling and validation: logs in, coefficient tables and model out
+  evaluate   evaluate an identified model (model.json) at points from a CSV file
+  demo       simulate the default Schweizer 2-32 campaign and run it
+"""
+
+_RUN_DESCRIPTION = """\
+The whole EBM method on a set of maneuver logs of one aircraft:
+
+1. estimation: each log is filtered and smoothed (see 'ebm estimate');
+2. modeling: the smoothed coefficients CX..Cn of all healthy maneuvers are
+   sorted into the alpha/beta subspaces of the paper's Table 1 (the aircraft
+   file's grid; negative sideslip folded onto |beta| with the lateral
+   quantities mirrored) and each coefficient is fitted per subspace by
+   stepwise regression with partial F-tests (alpha and beta always in);
+3. validation: the identified model flies each maneuver's logged controls
+   from its smoothed initial state (6-DOF), and the predicted measurements are
+   compared with the recording (RMS, Theil U, R^2 per channel).
+
+Maneuvers named with --holdout are estimated and validated but not used for
+modeling.  A maneuver that cannot be read or estimated, or whose filter
+diverges, is reported and left out; the run goes on.
+
+Writes the results folder
+  OUT/smoothed/<maneuver>.csv     states, sigmas, alpha, beta, V, CX..Cn, CL, CD, p_hat..r_hat
+  OUT/innovations/<maneuver>.csv  innovations and predicted sigmas per channel
+  OUT/model.json                  the identified model (ebm evaluate reads it)
+  OUT/coefficients.json           per subspace: bounds, samples, terms, values, standard errors,
+                                  partial F, R^2, s^2, regressor means
+  OUT/validation.json             per maneuver and channel: RMS, Theil U, R^2
+  OUT/figures/*.png               the paper's figures 1-10
+"""
+
+_EVALUATE_DESCRIPTION = """\
+Evaluate an identified model at the points of a CSV file.
+
+POINTS holds one point per row: alpha and beta (beta = asin(v/V)), the
+dimensionless rates p_hat, q_hat, r_hat (alpha_dot_hat optional, default 0)
+and the controls the model uses, in rad unless a unit is given in brackets
+('alpha [deg]').  OUT gets the input columns and CX CY CZ Cl Cm Cn CL CD.
+"""
+
+_DEMO_DESCRIPTION = """\
+Simulate the default Schweizer 2-32 campaign (the paper's 15 maneuvers and an
+all-attitude loop, see 'ebm simulate') into OUT/campaign, then run the whole
+method on its logs into OUT/results (see 'ebm run'), holding out one stall
+for validation.  Prints the Table-1 sample counts, a short comparison of
+identified and true derivatives, and where the results are.
 """
 
 _ESTIMATE_DESCRIPTION = """\
@@ -117,6 +164,29 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--force", action="store_true", help="replace smoothed and innovations files of an earlier run in DIR")
     e.add_argument("--quiet", action="store_true", help="print only errors and diverged maneuvers")
     e.set_defaults(func=_estimate)
+
+    r = sub.add_parser("run", help="estimation, modeling and validation", description=_RUN_DESCRIPTION, formatter_class=_Formatter)
+    r.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
+    r.add_argument("--aircraft", required=True, metavar="NAME|FILE", help="Aircraft file v1 (JSON) or a built-in aircraft")
+    r.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    r.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
+    r.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
+    r.add_argument("--force", action="store_true", help="replace the results of an earlier run in DIR")
+    r.add_argument("--quiet", action="store_true", help="print only errors")
+    r.set_defaults(func=_run)
+
+    v = sub.add_parser("evaluate", help="evaluate a model at points", description=_EVALUATE_DESCRIPTION, formatter_class=_Formatter)
+    v.add_argument("model", metavar="MODEL", help="model.json of an 'ebm run'")
+    v.add_argument("--points", required=True, metavar="POINTS", help="CSV file of points")
+    v.add_argument("--out", required=True, metavar="OUT", help="CSV file to write")
+    v.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    v.set_defaults(func=_evaluate)
+
+    d = sub.add_parser("demo", help="simulate the default campaign and run it", description=_DEMO_DESCRIPTION, formatter_class=_Formatter)
+    d.add_argument("--out", default="demo-output", metavar="DIR", help="output folder (default demo-output)")
+    d.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    d.add_argument("--force", action="store_true", help="replace an earlier demo in DIR")
+    d.set_defaults(func=_demo)
     return parser
 
 
@@ -246,6 +316,123 @@ def _simulate(args) -> int:
     out = Path(args.out)
     say(f"\nwrote {out / 'aircraft.json'}, {len(written['logs'])} logs in {out / 'logs'}, truth in {out / 'truth'}")
     return 0
+
+
+def _read_logs(paths, aircraft):
+    from .io import LogError, read_maneuver_log
+
+    logs, failed = [], []
+    for path in paths:
+        try:
+            logs.append(read_maneuver_log(path, controls=aircraft.controls))
+        except LogError as err:
+            failed.append((Path(path).stem, str(err)))
+    seen: dict[str, str] = {}
+    for m in logs:
+        if m.name in seen:
+            raise _UsageError(f"{m.source} and {seen[m.name]} are both maneuver '{m.name}'; their results would overwrite each other")
+        seen[m.name] = m.source
+    return logs, failed
+
+
+def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say) -> tuple[object, int]:
+    from .io import write_run
+    from .pipeline import run
+
+    t0 = time.perf_counter()
+    result = run(logs, aircraft, holdout, progress=lambda stage, name: say(f"  {stage:12s} {name}"))
+    say(f"  {'write':12s} {out}")
+    write_run(out, result, figures=figures)
+    say(f"done in {time.perf_counter() - t0:.0f} s\n")
+    say(result.counts.format("Samples per subspace used for modeling (Table 1 layout)"))
+    n_fit = sum(f.status == "fitted" for f in result.model.fits.values())
+    say(f"\n{n_fit} of {len(result.model.fits)} subspace fits made "
+        f"(others: too few samples or ill-conditioned; see coefficients.json)")
+    say("\nvalidation (Theil U, 0 = perfect; * held out):")
+    for v in result.validation:
+        parts = [f"{c.channel} {c.theil:.2f}" for c in v.channels if c.channel in ("az", "qdot", "q", "p", "r", "V")]
+        stop = f"  [{v.message}]" if v.stopped_at is not None else ""
+        say(f"  {'*' if v.held_out else ' '}{v.maneuver:24s} " + "  ".join(parts) + stop)
+    for name, why in result.failed:
+        print(f"ebm: {name}: {why}", file=sys.stderr)
+    return result, len(result.failed)
+
+
+def _run(args) -> int:
+    from .io import resolve_aircraft
+
+    aircraft = resolve_aircraft(args.aircraft)
+    paths = _log_paths(args.logs)
+    out = Path(args.out)
+    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "figures"), args.force)
+    logs, failed = _read_logs(paths, aircraft)
+    for name, why in failed:
+        print(f"ebm run: {why}", file=sys.stderr)
+    say = (lambda *a: None) if args.quiet else print
+    say(f"{len(logs)} maneuvers of {aircraft.name}")
+    _, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say)
+    say(f"\nresults in {out}")
+    return 1 if (failed or n_failed) else 0
+
+
+def _evaluate(args) -> int:
+    from .io import load_model, read_table, write_table
+
+    model = load_model(args.model)
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise _UsageError(f"--out {out}: exists; pass --force to replace it")
+    points, units = read_table(args.points)
+    C = model.evaluate(points)
+    cols = {**points, **{k: C[k] for k in ("CX", "CY", "CZ", "Cl", "Cm", "Cn", "CL", "CD")}}
+    write_table(out, cols, {**units, **{k: "-" for k in C}}, metadata={"model": str(args.model), "points": str(args.points)})
+    print(f"{len(next(iter(points.values())))} points evaluated into {out}")
+    return 0
+
+
+def _demo(args) -> int:
+    import numpy as np
+
+    from .flighttest import simulate_campaign, schweizer_2_32_aero
+    from .io import write_campaign
+
+    out = Path(args.out)
+    _prepare_out(out, ("campaign", "results"), args.force)
+    print(f"simulating the default Schweizer 2-32 campaign (seed {args.seed}) into {out / 'campaign'}")
+    campaign = simulate_campaign(seed=args.seed)
+    write_campaign(out / "campaign", campaign, force=True)
+    logs = [m.log for m in campaign.maneuvers]
+    holdout = [m.name for m in campaign.maneuvers if m.program.kind == "stall"][:1]
+    print(f"running estimation, modeling and validation into {out / 'results'} (held out: {', '.join(holdout)})")
+    result, _ = _run_and_report(logs, campaign.aircraft, out / "results", holdout, True, print)
+    aero = schweizer_2_32_aero()
+    print("\nidentified vs true derivatives at subspace centres (|beta| 0-2 deg):")
+    print(f"  {'subspace':8s} {'alpha':>6s} {'Cm_q':>15s} {'Cm_de':>15s} {'Cl_p':>15s}")
+    for j in range(result.model.grid.shape[1]):
+        sid = result.model.grid.subspace_id(0, j)
+        ss = result.subspaces.get(sid)
+        if ss is None:
+            continue
+        a = float(np.mean(ss.data["alpha"]))
+        row = [f"  {sid:8s} {np.degrees(a):6.1f}"]
+        for coef, term, truth in (("Cm", "q_hat", lambda x: _slope(aero, a, "Cm", "q_hat")),
+                                  ("Cm", "de", lambda x: _slope(aero, a, "Cm", "de")),
+                                  ("Cl", "p_hat", lambda x: _slope(aero, a, "Cl", "p_hat"))):
+            fit = result.model.fit(sid, coef)
+            t = fit.term(term) if fit is not None else None
+            row.append(f"{t.value:7.2f}/{truth(a):6.2f}" if t is not None else f"{'-':>7s}/{truth(a):6.2f}")
+        print(" ".join(row))
+    print(f"\nlogs and truth: {out / 'campaign'}; results: {out / 'results'} "
+          "(model.json, coefficients.json, validation.json, figures/)")
+    return 0
+
+
+def _slope(aero, alpha, coef, var, h=1e-5):
+    """d coef / d var of the truth model at alpha (other inputs zero): the 'true derivative'."""
+    args = dict(beta=0.0, p_hat=0.0, q_hat=0.0, r_hat=0.0, alpha_dot_hat=0.0, de=0.0, da=0.0, dr=0.0)
+    lo, hi = dict(args), dict(args)
+    lo[var], hi[var] = -h, h
+    return float((getattr(aero.coefficients(alpha, **hi), coef) - getattr(aero.coefficients(alpha, **lo), coef)) / (2 * h))
 
 
 class _UsageError(ValueError):

@@ -56,6 +56,12 @@ __all__ = [
     "write_smoothed",
     "write_innovations",
     "refuse_existing",
+    "write_run",
+    "write_figures",
+    "coefficients_table",
+    "validation_table",
+    "load_model",
+    "read_table",
     "OutputExistsError",
 ]
 
@@ -540,11 +546,13 @@ def write_campaign(out_dir: str | os.PathLike, campaign, force: bool = False) ->
 # estimation results
 
 
-def write_smoothed(path: str | os.PathLike, sh) -> Path:
+def write_smoothed(path: str | os.PathLike, sh, coefficients=None) -> Path:
     """``smoothed/<maneuver>.csv``: t, every state by name, ``sigma_<name>``, and the derived alpha, beta, V.
 
     alpha = atan2(w, u) and beta = asin(v / V) (the usual definition) from the
-    smoothed body velocity relative to the air; V = |(u, v, w)|.
+    smoothed body velocity relative to the air; V = |(u, v, w)|.  With the
+    maneuver's :class:`~ebm.coefficients.CoefficientHistory` also CX..Cn, CL,
+    CD (with sigma_CX..sigma_Cn), p_hat, q_hat, r_hat and alpha_dot.
     """
     from .states import state_unit
 
@@ -561,6 +569,12 @@ def write_smoothed(path: str | os.PathLike, sh) -> Path:
     for name, values, unit in (("alpha", np.arctan2(w, u), "rad"), ("beta", np.arcsin(np.clip(v / V, -1, 1)), "rad"), ("V", V, "m/s")):
         cols[name] = values
         units[name] = unit
+    if coefficients is not None:
+        for name in ("CX", "CY", "CZ", "Cl", "Cm", "Cn", "CL", "CD", "p_hat", "q_hat", "r_hat"):
+            cols[name], units[name] = coefficients[name], "-"
+        for name in ("CX", "CY", "CZ", "Cl", "Cm", "Cn"):
+            cols[f"sigma_{name}"], units[f"sigma_{name}"] = coefficients[f"sigma_{name}"], "-"
+        cols["alpha_dot"], units["alpha_dot"] = coefficients["alpha_dot"], "rad/s"
     meta = {"maneuver": sh.name, "content": "smoothed estimates (modified Bryson-Frazier) and their standard deviations",
             "health": sh.health.message}
     return write_table(path, cols, units, metadata=meta)
@@ -589,3 +603,156 @@ def refuse_existing(out_dir: str | os.PathLike, names, force: bool) -> None:
         raise OutputExistsError(
             f"{out}: already holds {', '.join(existing)}; choose another --out or pass --force to replace them"
         )
+
+
+# ---------------------------------------------------------------------------
+# the results folder of ebm run
+
+
+def _fit_dict(f) -> dict:
+    return {
+        "status": f.status, "samples": f.n, "message": f.message,
+        "mean": f.intercept, "mean_se": f.intercept_se, "r2": f.r2, "s2": f.s2, "condition": f.condition,
+        "terms": [{"term": t.term.name, "value": t.value, "se": t.se, "partial_f": t.partial_f,
+                   "regressor_means": dict(zip(t.term.factors, t.term.means))} for t in f.terms],
+    }
+
+
+def coefficients_table(result) -> dict:
+    """The ``coefficients.json`` object: per subspace its bounds, samples, regressor means and each fit."""
+    model = result.model
+    g = model.grid
+    out = []
+    n_b, n_a = g.shape
+    for i in range(n_b):
+        for j in range(n_a):
+            sid = g.subspace_id(i, j)
+            ss = result.subspaces.get(sid)
+            entry = {
+                "id": sid,
+                "alpha_deg": [float(np.degrees(g.alpha_edges[j])), float(np.degrees(g.alpha_edges[j + 1]))],
+                "beta_deg": [float(np.degrees(g.beta_edges[i])), float(np.degrees(g.beta_edges[i + 1]))],
+                "samples": 0 if ss is None else ss.n,
+                "coefficients": {},
+            }
+            if ss is not None:
+                entry["regressor_means"] = {k: float(np.mean(v)) for k, v in ss.data.items()
+                                            if k in ("alpha", "beta", "p_hat", "q_hat", "r_hat", "alpha_dot_hat", *model.controls)}
+                entry["maneuvers"] = sorted(set(ss.maneuver.tolist()))
+            for coef in ("CX", "CY", "CZ", "Cl", "Cm", "Cn"):
+                f = model.fit(sid, coef)
+                if f is not None:
+                    entry["coefficients"][coef] = _fit_dict(f)
+            out.append(entry)
+    return {"format": "ebm-coefficients/1", "aircraft": result.aircraft.name, "fold_sideslip": g.fold_sideslip,
+            "sideslip": "beta = asin(v/V) [deg]; with fold_sideslip, |beta|, lateral quantities mirrored",
+            "subspaces": out}
+
+
+def validation_table(result) -> dict:
+    """The ``validation.json`` object: per maneuver and channel RMS [SI], Theil U and R^2."""
+    return {
+        "format": "ebm-validation/1",
+        "holdout": list(result.holdout),
+        "maneuvers": [
+            {"maneuver": v.maneuver, "held_out": v.held_out, "stopped_at_s": v.stopped_at, "message": v.message,
+             "channels": {c.channel: {"samples": c.samples, "rms": c.rms, "theil": c.theil, "r2": c.r2} for c in v.channels}}
+            for v in result.validation
+        ],
+        "failed": [{"maneuver": n, "reason": r} for n, r in result.failed],
+    }
+
+
+def write_figures(out_dir: str | os.PathLike, figures: Mapping) -> list[Path]:
+    """Save matplotlib figures as ``<stem>.png`` (150 dpi) and close them."""
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for stem, fig in figures.items():
+        p = out / f"{stem}.png"
+        fig.savefig(p, dpi=150)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def write_run(out_dir: str | os.PathLike, result, figures: bool = True) -> dict[str, list[Path]]:
+    """Write the results folder of DESIGN.md for a :class:`~ebm.pipeline.RunResult`."""
+    out = Path(out_dir)
+    written: dict[str, list[Path]] = {"smoothed": [], "innovations": [], "files": [], "figures": []}
+    by_name = {h.maneuver: h for h in result.histories}
+    for sh in result.smoothed:
+        written["smoothed"].append(write_smoothed(out / "smoothed" / f"{sh.name}.csv", sh, by_name.get(sh.name)))
+        written["innovations"].append(write_innovations(out / "innovations" / f"{sh.name}.csv", sh))
+    for sh in result.diverged:
+        written["innovations"].append(write_innovations(out / "innovations" / f"{sh.name}.csv", sh))
+        (out / "smoothed" / f"{sh.name}.csv").unlink(missing_ok=True)
+    written["files"].append(write_json(out / "model.json", result.model.to_dict()))
+    written["files"].append(write_json(out / "coefficients.json", coefficients_table(result)))
+    written["files"].append(write_json(out / "validation.json", validation_table(result)))
+    if figures:
+        from .figures import paper_figures
+
+        written["figures"] = write_figures(out / "figures", paper_figures(result))
+    return written
+
+
+def load_model(path: str | os.PathLike):
+    """Read ``model.json`` into an :class:`~ebm.model.AeroModel` (errors name the file)."""
+    from .model import AeroModel, ModelError
+
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ModelError(f"{path}: cannot be read: {e.strerror or e}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ModelError(f"{path}: not a JSON model file ({e})") from None
+    if not isinstance(d, dict):
+        raise ModelError(f"{path}: not a model file (a JSON object is expected)")
+    return AeroModel.from_dict(d, source=str(path))
+
+
+def read_table(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """A numeric CSV table with optional ``name [unit]`` headers and ``#`` lines: SI columns and their SI units.
+
+    Raises
+    ------
+    LogError
+        Unreadable, empty, non-numeric cells, unknown units; the message names file, line and column.
+    """
+    path = Path(path)
+    try:
+        text = _decode(path.read_bytes(), str(path))
+    except OSError as e:
+        raise LogError(str(path), f"cannot be read: {e.strerror or e}") from None
+    lines = [(i + 1, l) for i, l in enumerate(text.replace("\r\n", "\n").split("\n")) if l.strip() and not l.lstrip().startswith("#")]
+    if len(lines) < 2:
+        raise LogError(str(path), "needs a header row and at least one row of values")
+    header = next(csv.reader([lines[0][1]]))
+    names, factors, units = [], [], {}
+    for cell in header:
+        m = _HEADER_RE.match(cell)
+        if not m or not m.group(1):
+            raise LogError(str(path), f"cannot read the column name '{cell}'", line=lines[0][0])
+        name, unit = m.group(1), m.group(2)
+        try:
+            u = lookup(unit) if unit else None
+        except UnitError as e:
+            raise LogError(str(path), str(e), line=lines[0][0], column=name) from None
+        names.append(name)
+        factors.append(u.factor if u else 1.0)
+        units[name] = SI_UNIT[u.quantity] if u else ("rad" if name in ("alpha", "beta") else "-")
+    cols = {n: np.empty(len(lines) - 1) for n in names}
+    for k, (line_no, line) in enumerate(lines[1:]):
+        cells = next(csv.reader([line]))
+        if len(cells) != len(names):
+            raise LogError(str(path), f"{len(cells)} fields, the header has {len(names)}", line=line_no)
+        for n, f, c in zip(names, factors, cells):
+            try:
+                cols[n][k] = float(c) * f
+            except ValueError:
+                raise LogError(str(path), f"'{c.strip()[:40]}' is not a number", line=line_no, column=n) from None
+    return cols, units

@@ -220,6 +220,7 @@ class AeroModel:
                      "beta_edges_deg": np.degrees(self.grid.beta_edges).tolist(),
                      "fold_sideslip": self.grid.fold_sideslip},
             "regression": {"f_enter": c.f_enter, "f_remove": c.f_remove, "min_samples": c.min_samples,
+                           "samples_per_parameter": c.samples_per_parameter,
                            "max_condition": c.max_condition, "forced": list(c.forced), "candidates": list(c.candidates),
                            "control_products": list(c.control_products), "max_terms": c.max_terms},
             "fits": fits,
@@ -236,6 +237,7 @@ class AeroModel:
             r = d["regression"]
             config = RegressionConfig(
                 f_enter=float(r["f_enter"]), f_remove=float(r["f_remove"]), min_samples=int(r["min_samples"]),
+                samples_per_parameter=float(r.get("samples_per_parameter", 4.0)),
                 max_condition=float(r["max_condition"]), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
                 control_products=tuple(r["control_products"]), max_terms=int(r["max_terms"]),
             )

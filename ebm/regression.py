@@ -33,10 +33,11 @@ correlation length in samples (about 5-10 here); the textbook 5 % thresholds
 (F of 4) would then admit spurious terms, and ``f_enter = 20``,
 ``f_remove = 15`` correspond to about 4 at the effective sample size.
 
-A subspace with fewer than ``min_samples`` samples, or whose forced terms are
-ill-conditioned (condition number of the column-scaled design above
+A subspace with fewer than ``min_samples`` samples (15), or whose forced
+terms are ill-conditioned (condition number of the column-scaled design above
 ``max_condition``), is reported as such and not fitted; a candidate that
-would make the design ill-conditioned is not admitted.
+would make the design ill-conditioned is not admitted, nor one that would
+leave fewer than ``samples_per_parameter`` (4) samples per parameter.
 """
 from __future__ import annotations
 
@@ -61,7 +62,8 @@ class RegressionConfig:
 
     f_enter: float = 20.0
     f_remove: float = 15.0
-    min_samples: int = 30
+    min_samples: int = 15
+    samples_per_parameter: float = 4.0
     max_condition: float = 1e4
     forced: tuple[str, ...] = FORCED
     candidates: tuple[str, ...] = DEFAULT_CANDIDATES
@@ -289,7 +291,7 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
         changed = False
         # forward
         best = None
-        if len(model) < config.max_terms:
+        if len(model) < config.max_terms and n >= config.samples_per_parameter * (len(model) + 2):
             for t in pool:
                 if t in model:
                     continue

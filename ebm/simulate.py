@@ -53,7 +53,7 @@ def _controls_at(maneuver, names, t):
     return {c: np.interp(t, maneuver.t, maneuver[c]) for c in names}
 
 
-def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 4) -> Simulation:
+def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) -> Simulation:
     """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state."""
     S = sh.layout
     params = dynamics.DynamicsParams.from_aircraft(aircraft, S)

@@ -214,12 +214,15 @@ PAPER_CAMPAIGN: tuple[str, ...] = (
     "loop",
 )
 
-# |beta| target [deg] and alpha peak [deg] of the random and stall maneuvers, chosen so the
-# campaign covers the alpha/beta subspaces of Table 1 (jittered by the seed).
+# |beta| target [deg], alpha peak [deg] and the scale of the lateral inputs of the random and stall
+# maneuvers, chosen so the campaign covers the alpha/beta subspaces of Table 1 (jittered by the seed).
+# stall-1 is the paper's Fig. 1 / Fig. 10 kind: into the stall and through pitch oscillations with
+# mild lateral inputs, wings held level.
 _RANDOM_PLAN = {
-    "random-1": (3.0, 12.0), "random-2": (7.0, 13.5), "random-3": (11.0, 15.0), "random-4": (13.5, 12.5), "random-5": (15.0, 16.0),
-    "stall-1": (1.0, 22.0), "stall-2": (4.0, 25.0), "stall-3": (9.0, 23.5), "stall-4": (6.5, 27.0),
-    "stall-5": (12.5, 25.5), "stall-6": (14.5, 21.0), "stall-7": (2.5, 27.0),
+    "random-1": (3.0, 12.0, 1.0), "random-2": (7.0, 13.5, 1.0), "random-3": (11.0, 15.0, 1.0),
+    "random-4": (13.5, 12.5, 1.0), "random-5": (15.0, 16.0, 1.0),
+    "stall-1": (0.5, 17.0, 0.25), "stall-2": (4.0, 25.0, 1.0), "stall-3": (9.0, 23.5, 1.0), "stall-4": (6.5, 27.0, 1.0),
+    "stall-5": (12.5, 25.5, 1.0), "stall-6": (14.5, 21.0, 1.0), "stall-7": (2.5, 27.0, 1.0),
 }
 
 
@@ -258,7 +261,7 @@ def _program(index, name, seed, Vs, controls, T0, T) -> ManeuverProgram:
 
     if name == "elevator-pumping":
         V = 1.4 * Vs
-        pert[:, ide] = live * (_multisine(tk, rng, 0.2, 1.2, 6, 3.0 * _DEG) + _pulses(tk, rng, 0.15, (0.5, 1.2), 3.0 * _DEG))
+        pert[:, ide] = live * (_multisine(tk, rng, 0.2, 1.2, 6, 5.0 * _DEG) + _pulses(tk, rng, 0.15, (0.5, 1.2), 5.0 * _DEG))
         gains = PilotGains(K_alpha=0.3, Ki_alpha=0.3)
         return ManeuverProgram(name, kind, "elevator pumped to excite the short period", V, h0, psi0, T0, total,
                                at_trim, zero, zero, Schedule(tk, pert), controls, gains)
@@ -290,7 +293,7 @@ def _program(index, name, seed, Vs, controls, T0, T) -> ManeuverProgram:
                                roll_mode="plane")
 
     # random and stall maneuvers
-    beta_target, alpha_peak = _RANDOM_PLAN.get(name, (rng.uniform(0, 15), rng.uniform(10, 26)))
+    beta_target, alpha_peak, lateral = _RANDOM_PLAN.get(name, (rng.uniform(0, 15), rng.uniform(10, 26), 1.0))
     beta_target = max(0.0, beta_target + rng.uniform(-1.0, 1.0))
     alpha_peak = alpha_peak + rng.uniform(-1.5, 1.5)
     stall = name.startswith("stall")
@@ -335,13 +338,18 @@ def _program(index, name, seed, Vs, controls, T0, T) -> ManeuverProgram:
         tb += dwell
     # bank: gentle random turns
     f_t = np.concatenate([[0.0, T0 + 1.0], np.linspace(T0 + 3.0, total, 5)])
-    f_v = np.concatenate([[0.0, 0.0], rng.uniform(-25.0, 25.0, 5) * _DEG])
-    amp = (2.0, 4.0, 5.0) if not stall else (2.5, 6.0, 7.0)
+    f_v = np.concatenate([[0.0, 0.0], rng.uniform(-25.0, 25.0, 5) * _DEG]) * lateral
+    amp = (2.0, 4.0 * lateral, 5.0 * lateral) if not stall else (2.5, 6.0 * lateral, 7.0 * lateral)
     pert[:, ide] = live * (_multisine(tk, rng, 0.15, 1.5, 6, amp[0] * _DEG) + _pulses(tk, rng, 0.1, (0.3, 0.8), amp[0] * _DEG))
     pert[:, ida] = live * (_multisine(tk, rng, 0.15, 1.5, 6, amp[1] * _DEG) + _pulses(tk, rng, 0.1, (0.3, 0.8), amp[1] * _DEG))
     pert[:, idr] = live * (_multisine(tk, rng, 0.15, 1.2, 6, amp[2] * _DEG) + _pulses(tk, rng, 0.1, (0.3, 0.8), amp[2] * _DEG))
-    gains = PilotGains(K_phi=0.5 if stall else 0.8, K_p=0.2 if stall else 0.3)
-    desc = "random three-axis inputs into a stall with post-stall gyrations" if stall else "random three-axis inputs driving toward the stall"
+    gains = PilotGains(K_phi=0.5 if stall and lateral == 1.0 else 0.8, K_p=0.2 if stall and lateral == 1.0 else 0.3)
+    if stall and lateral < 1.0:
+        desc = "into the stall from a trimmed glide, through pitch oscillations, mild lateral inputs (paper, Figs. 1, 10)"
+    elif stall:
+        desc = "random three-axis inputs into a stall with post-stall gyrations"
+    else:
+        desc = "random three-axis inputs driving toward the stall"
     return ManeuverProgram(
         name, kind, desc, V, h0, psi0, T0, total,
         Schedule(a_t[keep], a_v[keep]), Schedule(np.array(b_t), np.array(b_v)),

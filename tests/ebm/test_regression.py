@@ -65,10 +65,10 @@ def test_alpha_and_beta_are_forced_in():
 
 
 def test_too_few_samples_and_ill_conditioned_subspaces_are_reported_not_fitted():
-    """20 samples: 'too few samples'; constant alpha and beta: 'ill-conditioned', with the reason."""
-    d, _ = _data(n=20)
-    f = stepwise("E10", "CZ", {**d, "CZ": np.ones(20)})
-    assert f.status == "too few samples" and not f.terms and "30" in f.message
+    """10 samples: 'too few samples'; constant alpha and beta: 'ill-conditioned', with the reason."""
+    d, _ = _data(n=10)
+    f = stepwise("E10", "CZ", {**d, "CZ": np.ones(10)})
+    assert f.status == "too few samples" and not f.terms and "15" in f.message
     d, _ = _data(n=100)
     flat = {**d, "beta": np.full(100, 0.01), "CZ": np.ones(100)}
     f = stepwise("A1", "CZ", flat)

@@ -1,0 +1,102 @@
+"""The whole EBM run: estimation, modeling and validation of a set of maneuvers (DESIGN.md data flow).
+
+``run(maneuvers, aircraft)`` filters and smooths every maneuver
+(:mod:`ebm.estimation`), turns the healthy ones into coefficient histories
+(:mod:`ebm.coefficients`), sorts them into the Table-1 subspaces and fits
+every coefficient (:mod:`ebm.model`), then flies the identified model through
+every maneuver's controls (:mod:`ebm.simulate`) and compares it with the
+recording (:mod:`ebm.validation`).  Maneuvers named in ``holdout`` are
+estimated and validated but kept out of the modeling.  A maneuver that cannot
+be estimated or diverges is reported in ``failed`` and left out of the
+modeling; it never stops the run.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .aircraft import Aircraft
+from .coefficients import CoefficientHistory, coefficient_history
+from .estimation import EstimationError, SmoothedHistory, Tuning, estimate, tuning_for
+from .maneuver import Maneuver
+from .model import AeroModel, identify
+from .regression import RegressionConfig
+from .simulate import Simulation, simulate_model
+from .subspaces import SampleCounts, SubspaceGrid
+from .validation import ManeuverValidation, validate
+
+__all__ = ["RunResult", "run", "RunError"]
+
+
+class RunError(ValueError):
+    """Nothing to model: no maneuver could be estimated, or the hold-out names no maneuver."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything a run produced, in maneuver order."""
+
+    aircraft: Aircraft
+    smoothed: tuple[SmoothedHistory, ...]
+    histories: tuple[CoefficientHistory, ...]
+    model: AeroModel
+    subspaces: dict
+    counts: SampleCounts
+    simulations: tuple[Simulation, ...]
+    validation: tuple[ManeuverValidation, ...]
+    failed: tuple[tuple[str, str], ...] = ()
+    holdout: tuple[str, ...] = ()
+    diverged: tuple[SmoothedHistory, ...] = field(default_factory=tuple)
+
+
+def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str] = (), tuning: Tuning | None = None,
+        config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str], None] | None = None) -> RunResult:
+    """Estimation, modeling and validation of ``maneuvers`` (module docstring).
+
+    ``progress(stage, maneuver)`` is called as each stage of each maneuver starts.
+
+    Raises
+    ------
+    RunError
+        A hold-out name that is not among the maneuvers, or no maneuver left to model.
+    """
+    names = [m.name for m in maneuvers]
+    unknown = [h for h in holdout if h not in names]
+    if unknown:
+        raise RunError(f"--holdout {', '.join(unknown)}: no such maneuver (maneuvers: {', '.join(names)})")
+    tuning = tuning_for(aircraft) if tuning is None else tuning
+    say = progress or (lambda stage, name: None)
+    smoothed, failed, diverged = [], [], []
+    for m in maneuvers:
+        say("estimate", m.name)
+        try:
+            sh = estimate(m, aircraft, tuning)
+        except EstimationError as e:
+            failed.append((m.name, str(e)))
+            continue
+        if sh.health.diverged:
+            failed.append((m.name, sh.health.message))
+            diverged.append(sh)
+            continue
+        smoothed.append(sh)
+    histories = []
+    for sh in smoothed:
+        say("coefficients", sh.name)
+        histories.append(coefficient_history(sh, aircraft))
+    modeled = [h for h in histories if h.maneuver not in holdout]
+    if not modeled:
+        raise RunError("no maneuver left to model (all failed, diverged or were held out)")
+    grid = SubspaceGrid.from_config(aircraft.subspaces)
+    say("model", f"{len(modeled)} maneuvers")
+    model, parts = identify(modeled, grid, aircraft.controls, config, aircraft.name)
+    counts = grid.count(np.concatenate([h["alpha"] for h in modeled]), np.concatenate([h["beta"] for h in modeled]))
+    sims, vals = [], []
+    for sh in smoothed:
+        say("validate", sh.name)
+        sim = simulate_model(model, aircraft, sh)
+        sims.append(sim)
+        vals.append(validate(sim, sh.maneuver, held_out=sh.name in holdout))
+    return RunResult(aircraft, tuple(smoothed), tuple(histories), model, parts, counts, tuple(sims), tuple(vals),
+                     tuple(failed), tuple(holdout), tuple(diverged))
