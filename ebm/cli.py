@@ -206,18 +206,18 @@ def _log_paths(items) -> list[Path]:
     return paths
 
 
-def _prepare_out(out: Path, subfolders, force: bool) -> None:
-    """Check the output folder before any work: a folder (created if missing) without earlier results unless ``force``."""
+def _prepare_out(out: Path, results, force: bool) -> None:
+    """Check the output folder before any work: a folder (created if missing) holding none of ``results``
+    (files or folders of an earlier run) unless ``force``."""
     from .io import refuse_existing
 
     if out.exists() and not out.is_dir():
         raise _UsageError(f"--out {out}: is a file, not a folder")
-    refuse_existing(out, subfolders, force)
+    refuse_existing(out, results, force)
     try:
-        for sub in subfolders:
-            (out / sub).mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise _UsageError(f"--out {out}: cannot create the output folders ({e.strerror or e})") from None
+        raise _UsageError(f"--out {out}: cannot create the output folder ({e.strerror or e})") from None
 
 
 def _estimate(args) -> int:

@@ -194,3 +194,50 @@ def test_a_diverged_rerun_removes_the_old_smoothed_file(simulated, tmp_path, cap
     assert main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet", "--force"]) == 1
     assert not (res / "smoothed" / "02-dutch-roll.csv").exists()
     assert "diverged" in capsys.readouterr().err
+
+
+def test_run_then_evaluate(simulated, tmp_path, capsys):
+    """`ebm run` on two logs writes the results folder; `ebm evaluate` reads its model.json with units in brackets."""
+    out, _ = simulated
+    res = tmp_path / "res"
+    code = main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    for name in ("model.json", "coefficients.json", "validation.json"):
+        assert (res / name).exists()
+    assert "Samples per subspace used for modeling" in text and "validation (Theil U" in text
+    pts = tmp_path / "points.csv"
+    pts.write_text("alpha [deg],beta [deg],p_hat,q_hat,r_hat,de [deg],da,dr\n3.0,0.5,0,0,0,1.0,0,0\n5.0,-1.0,0.01,0,0,0.5,0,0\n")
+    cfile = tmp_path / "C.csv"
+    assert main(["evaluate", str(res / "model.json"), "--points", str(pts), "--out", str(cfile)]) == 0
+    C = read_truth(cfile)
+    assert len(C["CL"]) == 2 and 0.3 < C["CL"][0] < 1.2 and C["alpha"][0] == pytest.approx(np.radians(3.0))
+    with pytest.raises(SystemExit):  # no overwrite without --force
+        main(["evaluate", str(res / "model.json"), "--points", str(pts), "--out", str(cfile)])
+    capsys.readouterr()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("alpha,beta\n0.1,0.0\n")
+    assert main(["evaluate", str(res / "model.json"), "--points", str(bad), "--out", str(tmp_path / "C2.csv")]) == 1
+    assert "p_hat" in capsys.readouterr().err
+
+
+def test_run_refuses_an_unknown_holdout(simulated, tmp_path, capsys):
+    """--holdout naming no maneuver is a one-line error listing the maneuvers."""
+    out, _ = simulated
+    code = main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(tmp_path / "r"),
+                 "--holdout", "nope", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "nope" in err and "01-elevator-pumping" in err
+
+
+@pytest.mark.slow
+def test_demo_leaves_the_whole_results_folder(tmp_path, capsys):
+    """`ebm demo` (what `make demo` runs): campaign and results folder with every file DESIGN.md lists."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    for p in ("campaign/aircraft.json", "results/model.json", "results/coefficients.json", "results/validation.json"):
+        assert (out / p).exists(), p
+    assert len(list((out / "results" / "figures").glob("*.png"))) == 11
+    assert len(list((out / "results" / "smoothed").glob("*.csv"))) == 16
+    assert "identified vs true derivatives" in text

@@ -15,10 +15,12 @@ FM = ("X", "Y", "Z", "L", "M", "N")
 
 
 @pytest.fixture(scope="module")
-def estimated(default_campaign):
-    """Every maneuver of the default campaign filtered and smoothed with the default tuning, and its truth."""
+def estimated(default_campaign, default_run):
+    """Every maneuver of the default campaign filtered and smoothed with the default tuning (by the run), and its truth."""
     c = default_campaign
-    return [(m, estimate(m.log, c.aircraft), presampled_truth(c, m)) for m in c.maneuvers]
+    by_name = {sh.name: sh for sh in default_run.smoothed}
+    assert len(by_name) == len(c.maneuvers) and not default_run.failed
+    return [(m, by_name[m.name], presampled_truth(c, m)) for m in c.maneuvers]
 
 
 def _tilt_deg(q_est, q_true):

@@ -111,13 +111,9 @@ def test_missing_variables_and_bad_files_are_clear_errors():
 
 
 @pytest.fixture(scope="module")
-def identified(default_campaign):
-    """The model identified from the default campaign, and its subspace samples."""
-    from ebm.estimation import estimate
-
-    c = default_campaign
-    hist = [coefficient_history(estimate(m.log, c.aircraft), c.aircraft) for m in c.maneuvers]
-    return identify(hist, SubspaceGrid.from_config(c.aircraft.subspaces), c.aircraft.controls, aircraft=c.aircraft.name)
+def identified(default_run):
+    """The model identified from the default campaign (one stall held out), and its subspace samples."""
+    return default_run.model, default_run.subspaces
 
 
 def test_model_json_round_trip_and_single_point_evaluation_agree(identified, tmp_path):
