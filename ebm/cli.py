@@ -222,26 +222,17 @@ def _prepare_out(out: Path, results, force: bool) -> None:
 
 def _estimate(args) -> int:
     from .estimation import EstimationError, estimate, tuning_for
-    from .io import LogError, read_maneuver_log, resolve_aircraft, write_innovations, write_smoothed
+    from .io import resolve_aircraft, write_innovations, write_smoothed
 
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
     _prepare_out(out, ("smoothed", "innovations"), args.force)
     say = (lambda *a: None) if args.quiet else print
-    failed = 0
-    logs = []
-    for path in paths:
-        try:
-            logs.append(read_maneuver_log(path, controls=aircraft.controls))
-        except LogError as err:
-            print(f"ebm estimate: {err}", file=sys.stderr)
-            failed += 1
-    seen: dict[str, str] = {}
-    for m in logs:
-        if m.name in seen:
-            raise _UsageError(f"{m.source} and {seen[m.name]} are both maneuver '{m.name}'; their results would overwrite each other")
-        seen[m.name] = m.source
+    logs, unreadable = _read_logs(paths, aircraft)
+    for _, why in unreadable:
+        print(f"ebm estimate: {why}", file=sys.stderr)
+    failed = len(unreadable)
     tuning = tuning_for(aircraft)
     for m in logs:
         try:
@@ -366,7 +357,7 @@ def _run(args) -> int:
     out = Path(args.out)
     _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "figures"), args.force)
     logs, failed = _read_logs(paths, aircraft)
-    for name, why in failed:
+    for _, why in failed:
         print(f"ebm run: {why}", file=sys.stderr)
     say = (lambda *a: None) if args.quiet else print
     say(f"{len(logs)} maneuvers of {aircraft.name}")

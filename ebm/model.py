@@ -242,7 +242,7 @@ class AeroModel:
                 control_products=tuple(r["control_products"]), max_terms=int(r["max_terms"]),
             )
             fits = {}
-            for i, f in enumerate(d["fits"]):
+            for f in d["fits"]:
                 terms = tuple(
                     TermFit(Term(t["name"], tuple(t["factors"]), tuple(float(m) for m in t["means"]),
                                  tuple(float(o) for o in t["ortho"]),

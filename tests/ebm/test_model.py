@@ -6,9 +6,9 @@ import pytest
 
 from ebm.coefficients import body_to_wind, coefficient_history
 from ebm.flighttest.aero import wind_to_body
-from ebm.model import AeroModel, ModelError, identify
+from ebm.model import AeroModel, ModelError
 from ebm.regression import Fit, Term, TermFit
-from ebm.subspaces import SubspaceGrid, fold, partition
+from ebm.subspaces import SubspaceGrid, fold
 from ebm.frozen import FrozenMap
 
 
