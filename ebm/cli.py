@@ -156,24 +156,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="print only errors")
     s.set_defaults(func=_simulate)
 
-    e = sub.add_parser("estimate", help="filter and smooth maneuver logs", description=_ESTIMATE_DESCRIPTION, formatter_class=_Formatter)
-    e.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
-    e.add_argument("--aircraft", required=True, metavar="NAME|FILE",
-                   help=f"Aircraft file v1 (JSON) the logs belong to, or a built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)})")
-    e.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    e.add_argument("--force", action="store_true", help="replace smoothed and innovations files of an earlier run in DIR")
-    e.add_argument("--quiet", action="store_true", help="print only errors and diverged maneuvers")
-    e.set_defaults(func=_estimate)
+    def log_command(name, help_, description, func, force_help, quiet_help):
+        """A subcommand over maneuver logs: LOG..., --aircraft, --out, --force, --quiet."""
+        c = sub.add_parser(name, help=help_, description=description, formatter_class=_Formatter)
+        c.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
+        c.add_argument("--aircraft", required=True, metavar="NAME|FILE",
+                       help=f"Aircraft file v1 (JSON) the logs belong to, or a built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)})")
+        c.add_argument("--out", required=True, metavar="DIR", help="output folder")
+        c.add_argument("--force", action="store_true", help=force_help)
+        c.add_argument("--quiet", action="store_true", help=quiet_help)
+        c.set_defaults(func=func)
+        return c
 
-    r = sub.add_parser("run", help="estimation, modeling and validation", description=_RUN_DESCRIPTION, formatter_class=_Formatter)
-    r.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
-    r.add_argument("--aircraft", required=True, metavar="NAME|FILE", help="Aircraft file v1 (JSON) or a built-in aircraft")
-    r.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    log_command("estimate", "filter and smooth maneuver logs", _ESTIMATE_DESCRIPTION, _estimate,
+                "replace smoothed and innovations files of an earlier run in DIR", "print only errors and diverged maneuvers")
+    r = log_command("run", "estimation, modeling and validation", _RUN_DESCRIPTION, _run,
+                    "replace the results of an earlier run in DIR", "print only errors")
     r.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
     r.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
-    r.add_argument("--force", action="store_true", help="replace the results of an earlier run in DIR")
-    r.add_argument("--quiet", action="store_true", help="print only errors")
-    r.set_defaults(func=_run)
 
     v = sub.add_parser("evaluate", help="evaluate a model at points", description=_EVALUATE_DESCRIPTION, formatter_class=_Formatter)
     v.add_argument("model", metavar="MODEL", help="model.json of an 'ebm run'")

@@ -40,7 +40,7 @@ def stall_maneuver(result):
 
 
 def _means(parts, sid, name, min_samples):
-    """(mean of ``along``-variable, mean of ``name``, standard error of the mean) of a subspace's samples."""
+    """(mean of ``name``, standard error of that mean) over a subspace's samples; None below ``min_samples``."""
     ss = parts.get(sid)
     if ss is None or ss.n < min_samples:
         return None
@@ -76,7 +76,7 @@ def _static_vs(model, parts, coef, along, rows, ylabel, title):
     return fig
 
 
-def _derivative_vs_alpha(model, parts, coef, term, ax, label_prefix=""):
+def _derivative_vs_alpha(model, parts, coef, term, ax):
     g = model.grid
     n_b, n_a = g.shape
     for i in range(n_b):
@@ -95,7 +95,7 @@ def _derivative_vs_alpha(model, parts, coef, term, ax, label_prefix=""):
             continue
         x, y, e, s = np.array(xs) * _DEG, np.array(ys), np.array(es), np.array(sig)
         line = ax.errorbar(x[s], y[s], yerr=e[s], marker="o", ms=3, capsize=2, ls="-",
-                           label=f"{label_prefix}|beta| {g.beta_edges[i] * _DEG:g}-{g.beta_edges[i + 1] * _DEG:g} deg")
+                           label=f"|beta| {g.beta_edges[i] * _DEG:g}-{g.beta_edges[i + 1] * _DEG:g} deg")
         # the multi-subspace trend: dashed across subspaces where the term is insignificant,
         # joining the significant neighbours on either side (not extended beyond them)
         sig_idx = np.flatnonzero(s)
