@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .regression import RegressionConfig
 
 __all__ = ["main", "build_parser"]
 
@@ -174,6 +175,15 @@ def build_parser() -> argparse.ArgumentParser:
                     "replace the results of an earlier run in DIR", "print only errors")
     r.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
     r.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
+    rc = RegressionConfig()
+    r.add_argument("--f-enter", type=float, default=rc.f_enter, metavar="F",
+                   help=f"partial F a candidate term needs to enter a fit (default {rc.f_enter:g}; see ebm.regression "
+                        "for why above the textbook 4: autocorrelated samples)")
+    r.add_argument("--f-remove", type=float, default=rc.f_remove, metavar="F",
+                   help=f"partial F below which a selected term leaves (default {rc.f_remove:g}; must be below --f-enter)")
+    r.add_argument("--max-lack-of-fit", type=float, default=rc.max_lack_of_fit, metavar="RATIO",
+                   help=f"residual s / estimation sigma above which a fit is flagged as lacking fit (default "
+                        f"{rc.max_lack_of_fit:g})")
 
     v = sub.add_parser("evaluate", help="evaluate a model at points", description=_EVALUATE_DESCRIPTION, formatter_class=_Formatter)
     v.add_argument("model", metavar="MODEL", help="model.json of an 'ebm run'")
@@ -326,19 +336,25 @@ def _read_logs(paths, aircraft):
     return logs, failed
 
 
-def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say) -> tuple[object, int]:
+def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
+                    config: RegressionConfig = RegressionConfig()) -> tuple[object, int]:
     from .io import write_run
     from .pipeline import run
 
     t0 = time.perf_counter()
-    result = run(logs, aircraft, holdout, progress=lambda stage, name: say(f"  {stage:12s} {name}"))
+    result = run(logs, aircraft, holdout, config=config, progress=lambda stage, name: say(f"  {stage:12s} {name}"))
     say(f"  {'write':12s} {out}")
     write_run(out, result, figures=figures)
     say(f"done in {time.perf_counter() - t0:.0f} s\n")
     say(result.counts.format("Samples per subspace used for modeling (Table 1 layout)"))
     n_fit = sum(f.status == "fitted" for f in result.model.fits.values())
+    n_lack = sum(f.status == "fitted" and not f.adequate for f in result.model.fits.values())
     say(f"\n{n_fit} of {len(result.model.fits)} subspace fits made "
         f"(others: too few samples or ill-conditioned; see coefficients.json)")
+    if n_lack:
+        lim = result.model.config.max_lack_of_fit
+        say(f"{n_lack} of them show lack of fit (residual above {lim:g} x the estimation sigma): "
+            f"their derivatives are subspace averages; 'adequate': false in coefficients.json")
     say("\nvalidation (Theil U, 0 = perfect; * held out):")
     for v in result.validation:
         parts = [f"{c.channel} {c.theil:.2f}" for c in v.channels if c.channel in ("az", "qdot", "q", "p", "r", "V")]
@@ -352,6 +368,12 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say) -> t
 def _run(args) -> int:
     from .io import resolve_aircraft
 
+    if not 0 < args.f_remove < args.f_enter:
+        raise _UsageError(f"--f-remove {args.f_remove:g} --f-enter {args.f_enter:g}: need 0 < f-remove < f-enter "
+                          "(else the stepwise search can cycle)")
+    if not args.max_lack_of_fit > 0:
+        raise _UsageError(f"--max-lack-of-fit {args.max_lack_of_fit:g}: must be positive")
+    config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit)
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
@@ -361,7 +383,7 @@ def _run(args) -> int:
         print(f"ebm run: {why}", file=sys.stderr)
     say = (lambda *a: None) if args.quiet else print
     say(f"{len(logs)} maneuvers of {aircraft.name}")
-    _, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say)
+    _, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config)
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
 

@@ -80,7 +80,7 @@ def _derivative_vs_alpha(model, parts, coef, term, ax):
     g = model.grid
     n_b, n_a = g.shape
     for i in range(n_b):
-        xs, ys, es, sig = [], [], [], []
+        xs, ys, es, sig, ok = [], [], [], [], []
         for j in range(n_a):
             sid = g.subspace_id(i, j)
             fit = model.fit(sid, coef)
@@ -91,6 +91,7 @@ def _derivative_vs_alpha(model, parts, coef, term, ax):
             ys.append(t.value if t is not None else np.nan)
             es.append(t.se if t is not None else 0.0)
             sig.append(t is not None)
+            ok.append(fit.adequate)
         if not xs:
             continue
         x, y, e, s = np.array(xs) * _DEG, np.array(ys), np.array(es), np.array(sig)
@@ -102,13 +103,18 @@ def _derivative_vs_alpha(model, parts, coef, term, ax):
         for k0, k1 in zip(sig_idx[:-1], sig_idx[1:]):
             if k1 - k0 > 1:
                 ax.plot([x[k0], x[k1]], [y[k0], y[k1]], ls="--", color=line[0].get_color(), lw=0.8)
+        # open markers: the fit shows lack of fit, its derivative is an average over the subspace
+        bad = s & ~np.array(ok)
+        if bad.any():
+            ax.plot(x[bad], y[bad], ls="none", marker="o", ms=5, mfc="white", mec=line[0].get_color())
 
 
 def _fig5(model, parts):
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
     _derivative_vs_alpha(model, parts, "Cm", "q_hat", axes[0])
     axes[0].set_ylabel("Cm_q [1/rad]")
-    axes[0].set_title("Pitch damping and control derivatives (1-sigma bars; dashed: term insignificant)")
+    axes[0].set_title("Pitch damping and control derivatives\n(1-sigma bars; dashed: term insignificant; "
+                      "open: lack of fit)", fontsize=9)
     _derivative_vs_alpha(model, parts, "Cm", "de", axes[1])
     axes[1].set_ylabel("Cm_de [1/rad]")
     axes[1].set_xlabel("alpha [deg]")
@@ -125,7 +131,7 @@ def _fig8(model, parts):
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("alpha [deg]")
     ax.set_ylabel("Cl_p [1/rad]")
-    ax.set_title("Roll damping Cl_p vs alpha (positive: autorotation)")
+    ax.set_title("Roll damping Cl_p vs alpha (positive: autorotation; open: lack of fit)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()

@@ -613,6 +613,7 @@ def _fit_dict(f) -> dict:
     return {
         "status": f.status, "samples": f.n, "message": f.message,
         "mean": f.intercept, "mean_se": f.intercept_se, "r2": f.r2, "s2": f.s2, "condition": f.condition,
+        "lack_of_fit": f.lack_of_fit, "adequate": f.adequate,
         "terms": [{"term": t.term.name, "value": t.value, "se": t.se, "partial_f": t.partial_f,
                    "regressor_means": dict(zip(t.term.factors, t.term.means))} for t in f.terms],
     }

@@ -206,6 +206,7 @@ class AeroModel:
             fits.append({
                 "subspace": sid, "coefficient": coef, "status": f.status, "samples": f.n, "message": f.message,
                 "intercept": f.intercept, "intercept_se": f.intercept_se, "r2": f.r2, "s2": f.s2, "condition": f.condition,
+                "lack_of_fit": f.lack_of_fit, "adequate": f.adequate,
                 "terms": [{"name": t.term.name, "factors": list(t.term.factors), "means": list(t.term.means),
                            "ortho": list(t.term.ortho), "bounds": [list(b) for b in t.term.bounds],
                            "value": t.value, "se": t.se, "partial_f": t.partial_f}
@@ -221,7 +222,7 @@ class AeroModel:
                      "fold_sideslip": self.grid.fold_sideslip},
             "regression": {"f_enter": c.f_enter, "f_remove": c.f_remove, "min_samples": c.min_samples,
                            "samples_per_parameter": c.samples_per_parameter,
-                           "max_condition": c.max_condition, "forced": list(c.forced), "candidates": list(c.candidates),
+                           "max_condition": c.max_condition, "max_lack_of_fit": c.max_lack_of_fit, "forced": list(c.forced), "candidates": list(c.candidates),
                            "control_products": list(c.control_products), "max_terms": c.max_terms},
             "fits": fits,
         }
@@ -238,7 +239,7 @@ class AeroModel:
             config = RegressionConfig(
                 f_enter=float(r["f_enter"]), f_remove=float(r["f_remove"]), min_samples=int(r["min_samples"]),
                 samples_per_parameter=float(r.get("samples_per_parameter", 4.0)),
-                max_condition=float(r["max_condition"]), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
+                max_condition=float(r["max_condition"]), max_lack_of_fit=float(r.get("max_lack_of_fit", 2.0)), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
                 control_products=tuple(r["control_products"]), max_terms=int(r["max_terms"]),
             )
             fits = {}
@@ -253,6 +254,7 @@ class AeroModel:
                 fits[(f["subspace"], f["coefficient"])] = Fit(
                     f["coefficient"], f["subspace"], f["status"], int(f["samples"]), float(f["intercept"]),
                     float(f["intercept_se"]), terms, float(f["r2"]), float(f["s2"]), float(f["condition"]), f.get("message", ""),
+                    float(f.get("lack_of_fit", float("nan"))), config.max_lack_of_fit,
                 )
         except ModelError:
             raise

@@ -38,6 +38,19 @@ terms are ill-conditioned (condition number of the column-scaled design above
 ``max_condition``), is reported as such and not fitted; a candidate that
 would make the design ill-conditioned is not admitted, nor one that would
 leave fewer than ``samples_per_parameter`` (4) samples per parameter.
+
+Lack of fit.  The smoother gives each sample's coefficient its standard
+deviation (``sigma_<coefficient>``).  Where the selected terms describe the
+coefficient, the residual standard deviation ``s`` (Eq. 40) is about the RMS
+of those sigmas; where ``s`` is much larger, the residual is structure the
+local polynomial misses (a derivative that changes within the subspace, as
+Cl_p does across the stall), and the derivatives of that fit are averages
+over the subspace's samples, not local slopes.  ``Fit.lack_of_fit`` is
+``s / rms(sigma)``; above ``max_lack_of_fit`` (2: the residual variance four
+times the estimation variance, so at least three quarters of it is model
+structure) the fit is marked ``adequate = False`` and its message says so.
+The fit is kept (it is still the best local description the data allow);
+a user can refine the grid there.
 """
 from __future__ import annotations
 
@@ -65,6 +78,7 @@ class RegressionConfig:
     min_samples: int = 15
     samples_per_parameter: float = 4.0
     max_condition: float = 1e4
+    max_lack_of_fit: float = 2.0
     forced: tuple[str, ...] = FORCED
     candidates: tuple[str, ...] = DEFAULT_CANDIDATES
     control_products: tuple[str, ...] = ("alpha*de", "beta*da", "beta*dr")
@@ -173,6 +187,13 @@ class Fit:
     s2: float = float("nan")
     condition: float = float("nan")
     message: str = ""
+    lack_of_fit: float = float("nan")
+    max_lack_of_fit: float = float("inf")
+
+    @property
+    def adequate(self) -> bool:
+        """False where the residual is well above the estimation noise (module docstring, "Lack of fit")."""
+        return not (self.lack_of_fit > self.max_lack_of_fit)
 
     def term(self, name: str) -> TermFit | None:
         for t in self.terms:
@@ -329,5 +350,16 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                 float((res.params[k + 1] / res.bse[k + 1]) ** 2) if res.bse[k + 1] > 0 else float("inf"))
         for k, t in enumerate(model)
     )
+    lack, message = float("nan"), ""
+    sigma = data.get(f"sigma_{coefficient}") if hasattr(data, "get") else None
+    if sigma is not None:
+        sigma_rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float)))))
+        if sigma_rms > 0 and np.isfinite(sigma_rms):
+            lack = float(np.sqrt(res.s2) / sigma_rms)
+            if lack > config.max_lack_of_fit:
+                message = (f"lack of fit: residual s = {np.sqrt(res.s2):.3g} is {lack:.1f} x the estimation sigma "
+                           f"{sigma_rms:.3g} (limit {config.max_lack_of_fit:g}); the coefficient varies within the "
+                           f"subspace more than the selected terms describe, so its derivatives here are averages "
+                           f"over the samples, not local slopes")
     return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(res.bse[0]), terms,
-               res.r2, res.s2, res.condition)
+               res.r2, res.s2, res.condition, message, lack, config.max_lack_of_fit)

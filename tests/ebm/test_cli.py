@@ -221,6 +221,29 @@ def test_run_then_evaluate(simulated, tmp_path, capsys):
     assert "p_hat" in capsys.readouterr().err
 
 
+def test_run_regression_thresholds_reach_the_fits(simulated, tmp_path, capsys):
+    """--f-enter / --f-remove / --max-lack-of-fit go into the fits and model.json; inconsistent ones are refused."""
+    import json
+
+    out, _ = simulated
+    terms = {}
+    for f_enter, f_remove in ((20.0, 15.0), (4.0, 3.0)):
+        res = tmp_path / f"res{f_enter:g}"
+        assert main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures",
+                     "--quiet", "--f-enter", str(f_enter), "--f-remove", str(f_remove), "--max-lack-of-fit", "3"]) == 0
+        model = json.loads((res / "model.json").read_text())
+        assert model["regression"]["f_enter"] == f_enter and model["regression"]["max_lack_of_fit"] == 3.0
+        fitted = [f for f in model["fits"] if f["status"] == "fitted"]
+        assert all(f["adequate"] == (not f["lack_of_fit"] > 3.0) for f in fitted)
+        terms[f_enter] = sum(len(f["terms"]) for f in fitted)
+    assert terms[4.0] > terms[20.0]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(tmp_path / "r"),
+              "--f-enter", "4", "--f-remove", "5"])
+    assert e.value.code == 2 and "--f-remove" in capsys.readouterr().err
+
+
 def test_run_refuses_an_unknown_holdout(simulated, tmp_path, capsys):
     """--holdout naming no maneuver is a one-line error listing the maneuvers."""
     out, _ = simulated

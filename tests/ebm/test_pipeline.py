@@ -46,22 +46,47 @@ def test_static_coefficients_at_subspace_centres_match_the_truth(default_run):
 
 @pytest.mark.parametrize("coef,var,share", [
     ("Cm", "q_hat", 0.8), ("Cm", "de", 0.8), ("Cl", "da", 0.8), ("Cn", "beta", 0.8), ("Cn", "dr", 0.8),
-    # Cl_p changes sign across the stall within a few degrees of alpha; a local polynomial in one subspace
-    # cannot follow it (a noise-free regression on the truth function misses the same subspaces), so
-    # the bar here is lower than the issue's 80 % (see the issue note)
-    ("Cl", "p_hat", 0.55),
 ])
 def test_derivatives_lie_within_2_se_plus_20_percent_of_the_truth(default_run, coef, var, share):
     """Where the term is selected, |estimate - truth| <= 2 SE + 20 % |truth| in the stated share of subspaces."""
+    hits, total = _derivative_hits(default_run, coef, var, lambda fit: True)
+    assert total >= 8 and hits / total >= share, (hits, total)
+
+
+def _derivative_hits(run, coef, var, keep):
     hits = total = 0
-    for (sid, c), fit in default_run.model.fits.items():
-        if c != coef or fit.status != "fitted" or fit.term(var) is None:
+    for (sid, c), fit in run.model.fits.items():
+        if c != coef or fit.status != "fitted" or fit.term(var) is None or not keep(fit):
             continue
         t = fit.term(var)
-        truth = _true_slope(default_run.subspaces[sid].data, coef, var)
+        truth = _true_slope(run.subspaces[sid].data, coef, var)
         hits += abs(t.value - truth) <= 2 * t.se + 0.2 * abs(truth)
         total += 1
-    assert total >= 8 and hits / total >= share, (hits, total)
+    return hits, total
+
+
+def test_roll_damping_where_the_fit_is_adequate_and_what_lack_of_fit_means(default_run):
+    """Cl_p: within 2 SE + 20 % of the truth in >= 80 % of the adequate fits that select it.
+
+    The truth's Cl_p steps from -0.56 to +0.25 between 10 and 15 deg of alpha; in the subspaces it crosses,
+    no local polynomial describes Cl, and the fit is flagged (lack of fit).  There the estimate is what a
+    regression on the *exact* coefficients with the same terms gives (within 2 SE): the estimation lost
+    nothing, the misfit is the local model's, and the flag is what tells the user.
+    """
+    hits, total = _derivative_hits(default_run, "Cl", "p_hat", lambda fit: fit.adequate)
+    assert total >= 6 and hits / total >= 0.8, (hits, total)
+    flagged = 0
+    for (sid, c), fit in default_run.model.fits.items():
+        if c != "Cl" or fit.status != "fitted" or fit.term("p_hat") is None or fit.adequate:
+            continue
+        data = default_run.subspaces[sid].data
+        X = np.column_stack([np.ones(fit.n)] + [t.term(data) for t in fit.terms])
+        exact = np.linalg.lstsq(X, _truth(data, "Cl"), rcond=None)[0]
+        k = 1 + [t.term.name for t in fit.terms].index("p_hat")
+        assert abs(fit.terms[k - 1].value - exact[k]) <= 2 * fit.terms[k - 1].se, sid
+        assert "lack of fit" in fit.message
+        flagged += 1
+    assert flagged >= 1
 
 
 def test_the_papers_trends_show(default_run):

@@ -82,3 +82,26 @@ def test_f_to_enter_controls_the_selection():
     loose = stepwise("A2", "CZ", {**d, "CZ": y}, RegressionConfig(f_enter=4.0, f_remove=3.0))
     strict = stepwise("A2", "CZ", {**d, "CZ": y})
     assert loose.term("p_hat") is not None and strict.term("p_hat") is None
+
+
+def test_lack_of_fit_compares_the_residual_with_the_estimation_sigma():
+    """A coefficient the terms describe has s / rms(sigma) near 1 and is adequate; one whose p_hat slope
+    changes sign across the subspace (like Cl_p through the stall) is flagged, with the reason."""
+    d, rng = _data(n=2000)
+    sigma = np.full(len(d["alpha"]), 0.002)
+    linear = 0.05 - 0.5 * d["p_hat"] + 0.1 * d["beta"]
+    d_lin = {**d, "Cl": linear + rng.normal(0.0, 0.002, sigma.size), "sigma_Cl": sigma}
+    fit = stepwise("T", "Cl", d_lin, controls=("da",))
+    assert 0.9 < fit.lack_of_fit < 1.1 and fit.adequate and fit.message == ""
+    # the roll damping steps from -0.6 to +0.3 across the subspace's alpha range and saturates in p_hat (tanh):
+    # no local polynomial of the candidate pool describes it to the noise level
+    a = (d["alpha"] - 0.10) / 0.05
+    clp = -0.6 + 0.45 * (1.0 + np.tanh(8.0 * (a - 0.5)))
+    p = 3.0 * d["p_hat"]
+    nonlin = 0.05 + clp * 0.03 * np.tanh(p / 0.03)
+    d_nl = {**d, "p_hat": p, "Cl": nonlin + rng.normal(0.0, 0.002, sigma.size), "sigma_Cl": sigma}
+    fit = stepwise("T", "Cl", d_nl, controls=("da",))
+    assert fit.lack_of_fit > 2.0 and not fit.adequate and "lack of fit" in fit.message
+    # without the smoother's sigma there is nothing to compare with: not judged
+    fit = stepwise("T", "Cl", {k: v for k, v in d_nl.items() if k != "sigma_Cl"}, controls=("da",))
+    assert np.isnan(fit.lack_of_fit) and fit.adequate
