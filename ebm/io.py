@@ -48,12 +48,16 @@ __all__ = [
     "write_maneuver_log",
     "format_maneuver_log",
     "load_aircraft",
+    "parse_aircraft",
     "resolve_aircraft",
     "write_aircraft",
+    "jsonable",
     "write_json",
     "write_table",
     "write_campaign",
     "write_smoothed",
+    "format_smoothed",
+    "format_innovations",
     "write_innovations",
     "refuse_existing",
     "write_run",
@@ -356,10 +360,7 @@ def write_table(
     empty cell.  ``text`` columns are written verbatim after the numeric ones.
     Returns the path written.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(format_table(columns, units, metadata, comments, text), encoding="utf-8")
-    return path
+    return _write_text(path, format_table(columns, units, metadata, comments, text))
 
 
 def format_table(columns, units=None, metadata=None, comments=(), text=None, order=None) -> str:
@@ -409,10 +410,7 @@ def format_maneuver_log(m: Maneuver) -> str:
 
 def write_maneuver_log(path: str | os.PathLike, m: Maneuver) -> Path:
     """Write ``m`` as a Maneuver log v1 CSV file; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(format_maneuver_log(m), encoding="utf-8")
-    return path
+    return _write_text(path, format_maneuver_log(m))
 
 
 # ---------------------------------------------------------------------------
@@ -433,25 +431,34 @@ def load_aircraft(path: str | os.PathLike) -> Aircraft:
         raw = path.read_bytes()
     except OSError as e:
         raise AircraftError(f"{path}: cannot be read: {e.strerror or e}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise AircraftError(f"{path}: is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})") from None
+    return parse_aircraft(raw, source=str(path))
+
+
+def parse_aircraft(raw: bytes | str, source: str = "aircraft file") -> Aircraft:
+    """Validate Aircraft file v1 bytes or text (JSON); errors start with ``source`` (:func:`load_aircraft`)."""
+    if isinstance(raw, str):
+        text = raw
+    else:
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as e:
+            raise AircraftError(f"{source}: is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})") from None
     if not text.strip():
-        raise AircraftError(f"{path}: the file is empty; an Aircraft file is a JSON object")
+        raise AircraftError(f"{source}: the file is empty; an Aircraft file is a JSON object")
+
     def no_repeats(pairs):
         seen = {}
         for k, v in pairs:
             if k in seen:
-                raise AircraftError(f"{path}: key '{k}' appears twice in one object; the second would silently win")
+                raise AircraftError(f"{source}: key '{k}' appears twice in one object; the second would silently win")
             seen[k] = v
         return seen
 
     try:
         d = json.loads(text, object_pairs_hook=no_repeats)
     except json.JSONDecodeError as e:
-        raise AircraftError(f"{path}: line {e.lineno}, column {e.colno}: not valid JSON: {e.msg}") from None
-    return aircraft_from_dict(d, source=str(path))
+        raise AircraftError(f"{source}: line {e.lineno}, column {e.colno}: not valid JSON: {e.msg}") from None
+    return aircraft_from_dict(d, source=source)
 
 
 def resolve_aircraft(name_or_path: str) -> Aircraft:
@@ -468,10 +475,26 @@ def resolve_aircraft(name_or_path: str) -> Aircraft:
 
 def write_json(path: str | os.PathLike, obj) -> Path:
     """Write ``obj`` as indented UTF-8 JSON (numpy scalars and arrays converted); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n", encoding="utf-8")
-    return path
+    return _write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def jsonable(obj):
+    """``obj`` with numpy arrays and scalars, tuples and mappings turned into plain JSON types, and NaN or
+    infinite floats into ``None`` (strict JSON has no NaN; a client reads null as "not available")."""
+    if isinstance(obj, float) or isinstance(obj, np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    return obj
 
 
 def _json_default(o):
@@ -547,7 +570,19 @@ def write_campaign(out_dir: str | os.PathLike, campaign, force: bool = False) ->
 
 
 def write_smoothed(path: str | os.PathLike, sh, coefficients=None) -> Path:
-    """``smoothed/<maneuver>.csv``: t, every state by name, ``sigma_<name>``, and the derived alpha, beta, V.
+    """Write :func:`format_smoothed` to ``path`` (``smoothed/<maneuver>.csv``)."""
+    return _write_text(path, format_smoothed(sh, coefficients))
+
+
+def _write_text(path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def format_smoothed(sh, coefficients=None) -> str:
+    """The smoothed table: t, every state by name, ``sigma_<name>``, and the derived alpha, beta, V.
 
     alpha = atan2(w, u) and beta = asin(v / V) (the usual definition) from the
     smoothed body velocity relative to the air; V = |(u, v, w)|.  With the
@@ -577,11 +612,16 @@ def write_smoothed(path: str | os.PathLike, sh, coefficients=None) -> Path:
         cols["alpha_dot"], units["alpha_dot"] = coefficients["alpha_dot"], "rad/s"
     meta = {"maneuver": sh.name, "content": "smoothed estimates (modified Bryson-Frazier) and their standard deviations",
             "health": sh.health.message}
-    return write_table(path, cols, units, metadata=meta)
+    return format_table(cols, units, metadata=meta)
 
 
 def write_innovations(path: str | os.PathLike, sh) -> Path:
-    """``innovations/<maneuver>.csv``: t, then per channel the innovation ``<ch>`` and its predicted ``sigma_<ch>``."""
+    """Write :func:`format_innovations` to ``path`` (``innovations/<maneuver>.csv``)."""
+    return _write_text(path, format_innovations(sh))
+
+
+def format_innovations(sh) -> str:
+    """The innovations table: t, then per channel the innovation ``<ch>`` and its predicted ``sigma_<ch>``."""
     from .maneuver import channel_quantity
 
     cols: dict[str, np.ndarray] = {"t": sh.t}
@@ -592,7 +632,7 @@ def write_innovations(path: str | os.PathLike, sh) -> Path:
         cols[f"sigma_{ch}"], units[f"sigma_{ch}"] = sh.innovation_sigma[:, j], unit
     meta = {"maneuver": sh.name, "content": "filter innovations z - h(x(-)) and their predicted standard deviations",
             "health": sh.health.message}
-    return write_table(path, cols, units, metadata=meta)
+    return format_table(cols, units, metadata=meta)
 
 
 def refuse_existing(out_dir: str | os.PathLike, names, force: bool) -> None:
