@@ -474,8 +474,8 @@ def resolve_aircraft(name_or_path: str) -> Aircraft:
 
 
 def write_json(path: str | os.PathLike, obj) -> Path:
-    """Write ``obj`` as indented UTF-8 JSON (numpy scalars and arrays converted); returns the path."""
-    return _write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+    """Write ``obj`` as indented strict JSON (:func:`jsonable`: numpy converted, NaN as null); returns the path."""
+    return _write_text(path, json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n")
 
 
 def jsonable(obj):
@@ -495,18 +495,6 @@ def jsonable(obj):
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     return obj
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Mapping):
-        return dict(o)
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(f"cannot write {type(o).__name__} as JSON")
 
 
 def write_aircraft(path: str | os.PathLike, aircraft: Aircraft) -> Path:

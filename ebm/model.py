@@ -252,9 +252,9 @@ class AeroModel:
                     for t in f["terms"]
                 )
                 fits[(f["subspace"], f["coefficient"])] = Fit(
-                    f["coefficient"], f["subspace"], f["status"], int(f["samples"]), float(f["intercept"]),
-                    float(f["intercept_se"]), terms, float(f["r2"]), float(f["s2"]), float(f["condition"]), f.get("message", ""),
-                    float(f.get("lack_of_fit", float("nan"))), config.max_lack_of_fit,
+                    f["coefficient"], f["subspace"], f["status"], int(f["samples"]), _num(f["intercept"]),
+                    _num(f["intercept_se"]), terms, _num(f["r2"]), _num(f["s2"]), _num(f["condition"]),
+                    f.get("message", ""), _num(f.get("lack_of_fit")), config.max_lack_of_fit,
                 )
         except ModelError:
             raise
@@ -275,3 +275,8 @@ def identify(histories, grid: SubspaceGrid, controls=(), config: RegressionConfi
         for coef in COEFFICIENTS:
             fits[(sid, coef)] = stepwise(sid, coef, ss.data, config, controls=tuple(controls))
     return AeroModel(grid, FrozenMap(fits), aircraft, tuple(controls), config), parts
+
+
+def _num(v) -> float:
+    """A number of model.json; null (strict JSON's "not available") is NaN."""
+    return float("nan") if v is None else float(v)

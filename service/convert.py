@@ -1,0 +1,135 @@
+"""The one place where ``ebm`` objects become rows and rows become response bodies."""
+from __future__ import annotations
+
+import csv
+import io as _io
+import json
+import math
+import re
+from datetime import datetime, timezone
+
+from ebm.aircraft import Aircraft
+from ebm.io import coefficients_table, format_innovations, format_smoothed, jsonable, parse_aircraft, \
+    parse_maneuver_log, validation_table
+from ebm.maneuver import Maneuver
+
+from .models import AircraftRow, FitRow, Job, ManeuverResult, ModelRow, TermRow
+
+__all__ = ["aircraft_from_bytes", "maneuver_from_bytes", "estimation_row", "model_rows", "fit_public",
+           "job_public", "table_json", "utc", "dumps", "aircraft_public"]
+
+
+def dumps(obj) -> str:
+    """Strict JSON text (NaN and infinities as null)."""
+    return json.dumps(jsonable(obj), allow_nan=False)
+
+
+def utc(t: datetime | None) -> str | None:
+    """A stored (naive UTC) time as ISO 8601 with its zone."""
+    return None if t is None else t.replace(tzinfo=timezone.utc).isoformat()
+
+
+def aircraft_from_bytes(data: bytes, source: str) -> Aircraft:
+    """Validate an uploaded Aircraft file v1 (raises ebm.aircraft.AircraftError naming ``source``)."""
+    return parse_aircraft(data, source=source)
+
+
+def maneuver_from_bytes(data: bytes, source: str, name: str | None, aircraft: Aircraft) -> Maneuver:
+    """Parse an uploaded Maneuver log v1 with the aircraft's controls (raises ebm.io.LogError naming ``source``).
+
+    ``name`` (the upload's form field) names the maneuver; else its ``# maneuver:`` metadata, else the file's stem.
+    """
+    stem = re.sub(r"\.[A-Za-z0-9]+$", "", source.rsplit("/", 1)[-1]) or "maneuver"
+    m = parse_maneuver_log(data, source=source, default_name=stem, controls=aircraft.controls)
+    if name:
+        from dataclasses import replace
+
+        m = replace(m, name=name)
+    return m
+
+
+def estimation_row(maneuver_id: int, job_id: int, sh, coefficients=None) -> ManeuverResult:
+    """The stored estimation of one maneuver (the smoothed table only when the filter did not diverge)."""
+    diverged = bool(sh.health.diverged)
+    return ManeuverResult(maneuver_id=maneuver_id, job_id=job_id, diverged=diverged, health=sh.health.message,
+                          smoothed_csv=None if diverged else format_smoothed(sh, coefficients),
+                          innovations_csv=format_innovations(sh))
+
+
+def model_rows(model: ModelRow, result) -> list[tuple[FitRow, list[TermRow]]]:
+    """Fill ``model`` from an ebm RunResult; return its fit rows, each with its term rows (``fit_id`` unset)."""
+    model.model_json = dumps(result.model.to_dict())
+    model.subspaces_json = dumps({**result.counts.as_dict(), "table": result.counts.format()})
+    model.validation_json = dumps(validation_table(result))
+    fits = []
+    for sub in coefficients_table(result)["subspaces"]:
+        for coef, f in sub["coefficients"].items():
+            row = FitRow(model_id=model.id, subspace=sub["id"], alpha_lo_deg=sub["alpha_deg"][0],
+                         alpha_hi_deg=sub["alpha_deg"][1], beta_lo_deg=sub["beta_deg"][0],
+                         beta_hi_deg=sub["beta_deg"][1], coefficient=coef, status=f["status"], samples=f["samples"],
+                         mean=_num(f["mean"]), mean_se=_num(f["mean_se"]), r2=_num(f["r2"]), s2=_num(f["s2"]),
+                         condition=_num(f["condition"]), lack_of_fit=_num(f["lack_of_fit"]),
+                         adequate=bool(f["adequate"]), message=f["message"])
+            terms = [TermRow(position=k, term=t["term"], value=float(t["value"]), se=float(t["se"]),
+                             partial_f=_num(t["partial_f"]), regressor_means=dumps(t["regressor_means"]))
+                     for k, t in enumerate(f["terms"])]
+            fits.append((row, terms))
+    return fits
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def fit_public(row: FitRow) -> dict:
+    """A fit as the API returns it: the fields of coefficients.json's per-coefficient entry, plus where it is."""
+    return {
+        "subspace": row.subspace, "alpha_deg": [row.alpha_lo_deg, row.alpha_hi_deg],
+        "beta_deg": [row.beta_lo_deg, row.beta_hi_deg], "coefficient": row.coefficient,
+        "status": row.status, "samples": row.samples, "message": row.message, "mean": row.mean,
+        "mean_se": row.mean_se, "r2": row.r2, "s2": row.s2, "condition": row.condition,
+        "lack_of_fit": row.lack_of_fit, "adequate": row.adequate,
+        "terms": [{"term": t.term, "value": t.value, "se": t.se, "partial_f": t.partial_f,
+                   "regressor_means": json.loads(t.regressor_means)} for t in row.terms],
+    }
+
+
+def job_public(job: Job) -> dict:
+    return {"id": job.id, "kind": job.kind, "state": job.state, "progress": job.progress, "stage": job.stage,
+            "attempts": job.attempts, "max_attempts": job.max_attempts, "error": job.error,
+            "maneuver_id": job.maneuver_id, "model_id": job.model_id, "created_at": utc(job.created_at),
+            "started_at": utc(job.started_at), "finished_at": utc(job.finished_at)}
+
+
+_HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[([^\]]*)\])?\s*$")
+
+
+def table_json(text: str) -> dict:
+    """A stored CSV table (``name [unit]`` header, ``#`` metadata) as {metadata, units, columns}; empty cells null."""
+    meta, rows = {}, []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            k, _, v = line[1:].partition(":")
+            if v:
+                meta[k.strip()] = v.strip()
+        elif line.strip():
+            rows.append(line)
+    reader = csv.reader(_io.StringIO("\n".join(rows)))
+    header = next(reader)
+    names, units = [], {}
+    for cell in header:
+        m = _HEADER.match(cell)
+        name = m.group(1) if m else cell
+        names.append(name)
+        units[name] = (m.group(2) or "") if m else ""
+    cols = {n: [] for n in names}
+    for r in reader:
+        for n, c in zip(names, r):
+            cols[n].append(float(c) if c.strip() else None)
+    return {"metadata": meta, "units": units, "columns": cols}
+
+
+def aircraft_public(row: AircraftRow, definition: dict) -> dict:
+    return {"id": row.id, "name": row.name, "sha256": row.sha256, "created_at": utc(row.created_at),
+            "definition": definition}

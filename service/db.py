@@ -1,0 +1,112 @@
+"""Engine and sessions built from :class:`~service.settings.Settings`, and the schema brought to Alembic's head.
+
+SQLite gets WAL journaling (readers never block the writer), a busy timeout
+(writers wait for each other instead of failing) and foreign keys on every
+connection.
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import create_engine, event
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from .settings import Settings
+
+__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "SchemaError", "session_scope"]
+
+MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
+
+
+class SchemaError(RuntimeError):
+    """The database's schema cannot be used by this version of the service."""
+
+
+def make_engine(settings: Settings) -> Engine:
+    """The engine of ``settings.database_url`` (SQLite: the data folder is created, pragmas set per connection)."""
+    if settings.is_sqlite:
+        path = settings.database_url.split("///", 1)[-1]
+        if path and path != ":memory:":
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(settings.database_url, connect_args={"check_same_thread": False,
+                                                                    "timeout": settings.sqlite_busy_timeout_ms / 1000})
+        busy = settings.sqlite_busy_timeout_ms
+
+        @event.listens_for(engine, "connect")
+        def _pragmas(dbapi_conn, _record):
+            # let SQLAlchemy, not the sqlite3 module, open transactions: BEGIN IMMEDIATE below takes the
+            # write lock at the start, so two writers queue on the busy timeout instead of deadlocking
+            dbapi_conn.isolation_level = None
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute(f"PRAGMA busy_timeout={int(busy)}")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA synchronous=NORMAL")
+            cur.close()
+
+        @event.listens_for(engine, "begin")
+        def _begin(conn):
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+
+        return engine
+    return create_engine(settings.database_url, pool_pre_ping=True)
+
+
+def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
+    return sessionmaker(engine, expire_on_commit=False)
+
+
+@contextmanager
+def session_scope(factory: sessionmaker[Session]):
+    """A session committed on success and rolled back on error."""
+    s = factory()
+    try:
+        yield s
+        s.commit()
+    except BaseException:
+        s.rollback()
+        raise
+    finally:
+        s.close()
+
+
+def alembic_config(engine: Engine | None = None) -> Config:
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS))
+    if engine is not None:
+        cfg.set_main_option("sqlalchemy.url", engine.url.render_as_string(hide_password=False).replace("%", "%%"))
+    return cfg
+
+
+def migrate(engine: Engine) -> str:
+    """Bring the database to the head revision; returns it.
+
+    Raises
+    ------
+    SchemaError
+        The database carries a revision this version does not know (written by a newer ebm).
+    """
+    cfg = alembic_config(engine)
+    script = ScriptDirectory.from_config(cfg)
+    head = script.get_current_head()
+    with engine.connect() as conn:
+        current = MigrationContext.configure(conn).get_current_revision()
+    if current is not None:
+        try:
+            script.get_revision(current)
+        except Exception:  # alembic raises a CommandError subclass for an unknown revision
+            raise SchemaError(
+                f"the database {engine.url.render_as_string(hide_password=True)} is at schema revision {current!r}, "
+                f"which this ebm does not know (its newest is {head!r}): it was written by a newer ebm; "
+                f"upgrade ebm or point EBM_DATABASE_URL at another database"
+            ) from None
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, "head")
+    return head

@@ -1,0 +1,44 @@
+"""Request dependencies: one database session per request, and the bearer token's role."""
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from fastapi import Depends, HTTPException, Request
+from sqlalchemy.orm import Session
+
+from .auth import allows, lookup_token
+from .models import Role
+
+__all__ = ["get_session", "require"]
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    s = request.app.state.sessions()
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+_WHAT = {Role.reader: "reading", Role.uploader: "uploading logs, creating campaigns and starting models",
+         Role.admin: "registering aircraft"}
+
+
+def require(role: Role):
+    """A dependency that admits tokens of ``role`` or above (401 without a valid token, 403 below the role)."""
+
+    def check(request: Request, session: Session = Depends(get_session)) -> str:
+        header = request.headers.get("authorization", "")
+        scheme, _, token = header.partition(" ")
+        if scheme.lower() != "bearer" or not token.strip():
+            raise HTTPException(401, "missing bearer token: send 'Authorization: Bearer <token>' "
+                                     "(an admin makes one with 'ebm token create --role reader')",
+                                headers={"WWW-Authenticate": "Bearer"})
+        row = lookup_token(session, token.strip())
+        if row is None:
+            raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
+        if not allows(row.role, role):
+            raise HTTPException(403, f"this token's role is {row.role}; {_WHAT[role]} needs {role.value} or above")
+        return row.role
+
+    return check

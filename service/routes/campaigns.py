@@ -1,0 +1,162 @@
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter, Depends, File, Form, HTTPException, Request, UploadFile
+from fastapi.responses import JSONResponse
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from ebm.aircraft import AircraftError
+from ebm.io import LogError
+
+from .. import queue
+from ..convert import aircraft_from_bytes, job_public, maneuver_from_bytes, utc
+from ..deps import get_session, require
+from ..models import AircraftRow, Blob, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
+from ..schemas import CampaignCreate, ModelAccepted, ModelCreate, UploadAccepted
+from ..storage import store_blob
+from ._common import get_or_404, latest_job
+
+router = APIRouter(prefix="/campaigns", tags=["campaigns"])
+
+
+@router.post("", status_code=201)
+def create_campaign(body: CampaignCreate, _: str = Depends(require(Role.uploader)),
+                    session: Session = Depends(get_session)) -> dict:
+    """A campaign: a set of maneuvers of one aircraft."""
+    get_or_404(session, AircraftRow, body.aircraft_id, "aircraft")
+    if session.execute(select(Campaign.id).where(Campaign.name == body.name)).first():
+        raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name")
+    row = Campaign(name=body.name, aircraft_id=body.aircraft_id, created_at=utcnow())
+    session.add(row)
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name") from None
+    return {"id": row.id}
+
+
+@router.get("/{campaign_id}")
+def get_campaign(campaign_id: int, _: str = Depends(require(Role.reader)),
+                 session: Session = Depends(get_session)) -> dict:
+    """The campaign with its maneuvers (and their estimation), jobs and models."""
+    c = get_or_404(session, Campaign, campaign_id, "campaign")
+    mans = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == c.id).order_by(ManeuverRow.id)).scalars().all()
+    models = session.execute(select(ModelRow).where(ModelRow.campaign_id == c.id).order_by(ModelRow.id)).scalars().all()
+    ids = [m.id for m in mans]
+    results = {r.maneuver_id: r for r in session.execute(
+        select(ManeuverResult.maneuver_id, ManeuverResult.diverged, ManeuverResult.health)
+        .where(ManeuverResult.maneuver_id.in_(ids))).all()}
+    jobs = session.execute(select(Job).where(
+        (Job.maneuver_id.in_(ids)) | (Job.model_id.in_([m.id for m in models]))).order_by(Job.id)).scalars().all()
+    last = {}
+    for j in jobs:
+        last[(j.kind, j.maneuver_id or j.model_id)] = j
+    return {
+        "id": c.id, "name": c.name, "aircraft_id": c.aircraft_id, "created_at": utc(c.created_at),
+        "maneuvers": [{
+            "id": m.id, "name": m.name, "filename": m.filename, "sha256": m.sha256, "samples": m.samples,
+            "duration_s": m.duration_s, "created_at": utc(m.created_at),
+            "job_id": last[("estimate", m.id)].id if ("estimate", m.id) in last else None,
+            "state": last[("estimate", m.id)].state if ("estimate", m.id) in last else None,
+            "diverged": results[m.id].diverged if m.id in results else None,
+            "health": results[m.id].health if m.id in results else None,
+        } for m in mans],
+        "models": [{"id": m.id, "holdout": json.loads(m.holdout), "options": json.loads(m.options),
+                    "created_at": utc(m.created_at),
+                    "job_id": last[("model", m.id)].id if ("model", m.id) in last else None,
+                    "state": last[("model", m.id)].state if ("model", m.id) in last else None} for m in models],
+        "jobs": [job_public(j) for j in jobs],
+    }
+
+
+def _read_limited(upload: UploadFile, limit: int) -> bytes:
+    chunks, size = [], 0
+    while True:
+        chunk = upload.file.read(1 << 20)
+        if not chunk:
+            break
+        size += len(chunk)
+        if size > limit:
+            raise HTTPException(413, f"{upload.filename or 'the file'}: larger than the upload limit of {limit} bytes "
+                                     f"(EBM_MAX_UPLOAD_BYTES)")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+@router.post("/{campaign_id}/maneuvers", status_code=202, response_model=UploadAccepted,
+             responses={200: {"model": UploadAccepted, "description": "these bytes are already a maneuver here"},
+                        422: {"description": "the file is not a valid Maneuver log v1 (its bytes are kept)"}})
+def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(..., description="Maneuver log v1 CSV"),
+                    name: str | None = Form(None, description="maneuver name (default: the log's '# maneuver:' or "
+                                                              "the file name)"),
+                    _: str = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
+    """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
+    settings = request.app.state.settings
+    campaign = get_or_404(session, Campaign, campaign_id, "campaign")
+    data = _read_limited(file, settings.max_upload_bytes)
+    filename = (file.filename or "upload.csv").replace("\\", "/").rsplit("/", 1)[-1][:255]
+    digest = store_blob(session, data, filename)  # committed before anything can fail
+    existing = _existing(session, campaign_id, digest)
+    if existing is not None:
+        return JSONResponse(existing.model_dump(), status_code=200)
+    ac_row = session.get(AircraftRow, campaign.aircraft_id)
+    try:
+        aircraft = aircraft_from_bytes(session.get(Blob, ac_row.sha256).content, f"aircraft {ac_row.id}")
+        m = maneuver_from_bytes(data, filename, (name or "").strip() or None, aircraft)
+    except (LogError, AircraftError) as e:
+        raise HTTPException(422, f"{e} (the file's bytes are stored as sha256 {digest}; nothing else was)") from None
+    clash = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == campaign_id,
+                                                      ManeuverRow.name == m.name)).scalar_one_or_none()
+    if clash is not None:
+        raise HTTPException(409, f"campaign {campaign_id} already has a maneuver named {m.name!r} (id {clash.id}, "
+                                 f"other content); pass another 'name' with the upload")
+    row = ManeuverRow(campaign_id=campaign_id, sha256=digest, name=m.name, filename=filename, samples=int(m.t.size),
+                      duration_s=float(m.t[-1] - m.t[0]), created_at=utcnow())
+    session.add(row)
+    try:
+        session.flush()
+        job = queue.enqueue(session, JobKind.estimate, maneuver_id=row.id, max_attempts=settings.max_attempts)
+        session.commit()
+    except IntegrityError:  # the same bytes (or name) arrived at the same moment in another request
+        session.rollback()
+        existing = _existing(session, campaign_id, digest)
+        if existing is not None:
+            return JSONResponse(existing.model_dump(), status_code=200)
+        raise HTTPException(409, f"campaign {campaign_id} already has a maneuver named {m.name!r}; "
+                                 f"pass another 'name' with the upload") from None
+    return UploadAccepted(maneuver_id=row.id, job_id=job.id, name=row.name, sha256=digest, existing=False)
+
+
+def _existing(session: Session, campaign_id: int, digest: str) -> UploadAccepted | None:
+    row = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == campaign_id,
+                                                    ManeuverRow.sha256 == digest)).scalar_one_or_none()
+    if row is None:
+        return None
+    job = latest_job(session, JobKind.estimate, maneuver_id=row.id)
+    return UploadAccepted(maneuver_id=row.id, job_id=job.id if job else None, name=row.name, sha256=digest,
+                          existing=True)
+
+
+@router.post("/{campaign_id}/models", status_code=202, response_model=ModelAccepted)
+def create_model(campaign_id: int, body: ModelCreate, request: Request, _: str = Depends(require(Role.uploader)),
+                 session: Session = Depends(get_session)):
+    """Queue modeling and validation over the campaign's estimated maneuvers (it waits for pending estimates)."""
+    get_or_404(session, Campaign, campaign_id, "campaign")
+    names = set(session.execute(select(ManeuverRow.name).where(ManeuverRow.campaign_id == campaign_id)).scalars())
+    if not names:
+        raise HTTPException(409, f"campaign {campaign_id} has no maneuvers yet; upload logs first")
+    unknown = [h for h in body.holdout if h not in names]
+    if unknown:
+        raise HTTPException(422, f"holdout {', '.join(unknown)}: no such maneuver in campaign {campaign_id} "
+                                 f"(maneuvers: {', '.join(sorted(names))})")
+    row = ModelRow(campaign_id=campaign_id, holdout=json.dumps(body.holdout),
+                   options=json.dumps(body.options.model_dump()), created_at=utcnow())
+    session.add(row)
+    session.flush()
+    job = queue.enqueue(session, JobKind.model, model_id=row.id, max_attempts=request.app.state.settings.max_attempts)
+    session.commit()
+    return ModelAccepted(model_id=row.id, job_id=job.id)

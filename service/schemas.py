@@ -1,0 +1,81 @@
+"""Request and response bodies (pydantic v2): ``XCreate`` what a client sends, ``XPublic`` what it gets."""
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ebm.regression import RegressionConfig
+
+__all__ = ["ErrorBody", "CampaignCreate", "ModelOptions", "ModelCreate", "UploadAccepted", "ModelAccepted",
+           "Created", "JobPublic"]
+
+_RC = RegressionConfig()
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx/5xx answer: what went wrong, in words a person can act on."""
+
+    message: str
+    status: int
+
+
+class Created(BaseModel):
+    id: int
+
+
+class CampaignCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=200, description="unique name of the campaign")
+    aircraft_id: int = Field(description="id from POST /aircraft")
+
+
+class ModelOptions(BaseModel):
+    """Stepwise-regression settings (ebm.regression's defaults)."""
+
+    model_config = ConfigDict(extra="forbid")
+    f_enter: float = Field(default=_RC.f_enter, gt=0, description="partial F a candidate needs to enter")
+    f_remove: float = Field(default=_RC.f_remove, gt=0, description="partial F below which a term leaves")
+    max_lack_of_fit: float = Field(default=_RC.max_lack_of_fit, gt=0,
+                                   description="residual s / estimation sigma above which a fit is flagged")
+
+    @model_validator(mode="after")
+    def _order(self) -> "ModelOptions":
+        if not self.f_remove < self.f_enter:
+            raise ValueError(f"f_remove ({self.f_remove:g}) must be below f_enter ({self.f_enter:g}), "
+                             "else the stepwise search can cycle")
+        return self
+
+
+class ModelCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    holdout: list[str] = Field(default_factory=list, description="maneuver names to validate on but not model")
+    options: ModelOptions = Field(default_factory=ModelOptions)
+
+
+class UploadAccepted(BaseModel):
+    maneuver_id: int
+    job_id: int | None
+    name: str
+    sha256: str
+    existing: bool = Field(description="true when the same bytes were already a maneuver of this campaign")
+
+
+class ModelAccepted(BaseModel):
+    model_id: int
+    job_id: int
+
+
+class JobPublic(BaseModel):
+    id: int
+    kind: str
+    state: str
+    progress: float
+    stage: str
+    attempts: int
+    max_attempts: int
+    error: str | None
+    maneuver_id: int | None
+    model_id: int | None
+    created_at: str | None
+    started_at: str | None
+    finished_at: str | None
+    events: list[dict] = Field(default_factory=list)
