@@ -197,7 +197,99 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     d.add_argument("--force", action="store_true", help="replace an earlier demo in DIR")
     d.set_defaults(func=_demo)
+
+    env = ("Settings come from the environment: EBM_DATABASE_URL (default sqlite:///<EBM_DATA_DIR>/ebm.sqlite3), "
+           "EBM_DATA_DIR (default ./ebm-data), EBM_MAX_UPLOAD_BYTES, EBM_LEASE_SECONDS, EBM_MAX_ATTEMPTS.")
+    sv = sub.add_parser("serve", help="run the web service (API + one embedded worker)", formatter_class=_Formatter,
+                        description="Run the flight-test processing service: the REST API under /api/v1 (docs at "
+                                    "/docs) and, unless --no-worker, one worker thread that runs the queued "
+                                    "estimation and modeling jobs. The database is brought to the current schema "
+                                    "on start.\n\n" + env)
+    sv.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 for all)")
+    sv.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    sv.add_argument("--no-worker", action="store_true", help="API only; run 'ebm worker' processes for the jobs")
+    sv.set_defaults(func=_serve)
+    wk = sub.add_parser("worker", help="run a job worker for the service's queue", formatter_class=_Formatter,
+                        description="Claim and run queued jobs until interrupted (several may run side by side, on "
+                                    "the service's database).\n\n" + env)
+    wk.add_argument("--once", action="store_true", help="run the jobs queued now, then exit")
+    wk.set_defaults(func=_worker)
+    tk = sub.add_parser("token", help="make API tokens", formatter_class=_Formatter,
+                        description="Bearer tokens for the service. The token is printed once; only its SHA-256 is "
+                                    "stored.\n\n" + env)
+    tks = tk.add_subparsers(dest="token_command", metavar="ACTION", required=True)
+    tc = tks.add_parser("create", help="make a token and print it")
+    tc.add_argument("--role", required=True, choices=("reader", "uploader", "admin"),
+                    help="reader: GET only; uploader: + upload logs, create campaigns, start models; "
+                         "admin: + register aircraft")
+    tc.add_argument("--label", default="", help="who or what the token is for")
+    tc.set_defaults(func=_token_create)
     return parser
+
+
+def _service_db():
+    from service.db import SchemaError, make_engine, make_sessionmaker, migrate
+    from service.settings import Settings
+
+    settings = Settings()
+    engine = make_engine(settings)
+    try:
+        migrate(engine)
+    except SchemaError as e:
+        raise _UsageError(str(e)) from None
+    return settings, engine, make_sessionmaker(engine)
+
+
+def _serve(args) -> int:
+    import uvicorn
+
+    from service.app import create_app
+    from service.db import SchemaError
+    from service.settings import Settings
+
+    settings = Settings()
+    _service_db()  # refuse a database of a newer schema before the server starts
+    print(f"ebm serve: http://{args.host}:{args.port}/api/v1 (docs /docs), database {settings.database_url}, "
+          f"{'no worker' if args.no_worker else 'one embedded worker'}", flush=True)
+    try:
+        uvicorn.run(create_app(settings, embedded_worker=not args.no_worker), host=args.host, port=args.port,
+                    log_level="info")
+    except SchemaError as e:
+        raise _UsageError(str(e)) from None
+    return 0
+
+
+def _worker(args) -> int:
+    import logging
+    import threading
+
+    from service.worker import Worker
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    settings, engine, sessions = _service_db()
+    w = Worker(settings, sessions)
+    print(f"ebm worker {w.worker_id}: database {settings.database_url}", flush=True)
+    if args.once:
+        print(f"ran {w.drain()} jobs")
+        return 0
+    stop = threading.Event()
+    try:
+        w.run_forever(stop)
+    except KeyboardInterrupt:
+        stop.set()
+    return 0
+
+
+def _token_create(args) -> int:
+    from service.auth import create_token
+    from service.models import Role
+
+    _, engine, sessions = _service_db()
+    with sessions() as s:
+        token = create_token(s, Role(args.role), args.label)
+    engine.dispose()
+    print(token)
+    return 0
 
 
 def _log_paths(items) -> list[Path]:
