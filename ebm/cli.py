@@ -498,7 +498,7 @@ def _evaluate(args) -> int:
 def _demo(args) -> int:
     import numpy as np
 
-    from .flighttest import simulate_campaign, schweizer_2_32_aero
+    from .flighttest import schweizer_2_32_aero, simulate_campaign
     from .io import write_campaign
 
     out = Path(args.out)

@@ -9,8 +9,15 @@ import re
 from datetime import datetime, timezone
 
 from ebm.aircraft import Aircraft
-from ebm.io import coefficients_table, format_innovations, format_smoothed, jsonable, parse_aircraft, \
-    parse_maneuver_log, validation_table
+from ebm.io import (
+    coefficients_table,
+    format_innovations,
+    format_smoothed,
+    jsonable,
+    parse_aircraft,
+    parse_maneuver_log,
+    validation_table,
+)
 from ebm.maneuver import Maneuver
 
 from .models import AircraftRow, FitRow, Job, ManeuverResult, ModelRow, TermRow

@@ -28,8 +28,19 @@ from ebm.regression import RegressionConfig
 
 from . import queue
 from .convert import aircraft_from_bytes, estimation_row, maneuver_from_bytes, model_rows
-from .models import AircraftRow, Blob, Campaign, FitRow, Job, JobKind, JobState, ManeuverResult, ManeuverRow, \
-    ModelRow, TermRow
+from .models import (
+    AircraftRow,
+    Blob,
+    Campaign,
+    FitRow,
+    Job,
+    JobKind,
+    JobState,
+    ManeuverResult,
+    ManeuverRow,
+    ModelRow,
+    TermRow,
+)
 from .settings import Settings
 
 __all__ = ["Worker", "JobFailed"]

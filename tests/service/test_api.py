@@ -10,8 +10,14 @@ from sqlalchemy import func, select
 from ebm.aircraft import aircraft_to_dict
 from ebm.coefficients import coefficient_history
 from ebm.flighttest import simulate_campaign
-from ebm.io import coefficients_table, format_maneuver_log, format_smoothed, jsonable, parse_maneuver_log, \
-    validation_table
+from ebm.io import (
+    coefficients_table,
+    format_maneuver_log,
+    format_smoothed,
+    jsonable,
+    parse_maneuver_log,
+    validation_table,
+)
 from ebm.model import AeroModel
 from ebm.pipeline import run
 from service.models import Blob, Job, JobEvent, ManeuverRow
