@@ -34,6 +34,7 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
         app.state.schema_revision = migrate(engine)
         app.state.engine = engine
         app.state.sessions = make_sessionmaker(engine)
+        app.state.read_sessions = make_sessionmaker(engine, read_only=True)
         app.state.worker_thread = None
         stop = threading.Event()
         if run_worker:

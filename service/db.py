@@ -1,8 +1,13 @@
 """Engine and sessions built from :class:`~service.settings.Settings`, and the schema brought to Alembic's head.
 
-SQLite gets WAL journaling (readers never block the writer), a busy timeout
-(writers wait for each other instead of failing) and foreign keys on every
-connection.
+SQLite gets WAL journaling, a busy timeout (writers wait for each other
+instead of failing) and foreign keys on every connection.  A session that may
+write begins its transaction ``IMMEDIATE``, taking the write lock at once, so
+a read-then-write transaction can never fail half way with ``SQLITE_BUSY``
+(the lock cannot be upgraded under WAL once another writer has committed);
+every such transaction is short (no computation runs inside one).  Sessions
+from ``make_sessionmaker(engine, read_only=True)`` (the API's GET requests)
+begin a plain deferred transaction and, under WAL, never wait for a writer.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from .settings import Settings
 __all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "SchemaError", "session_scope"]
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
+READ_ONLY = "ebm_read_only"
 
 
 class SchemaError(RuntimeError):
@@ -52,14 +58,16 @@ def make_engine(settings: Settings) -> Engine:
 
         @event.listens_for(engine, "begin")
         def _begin(conn):
-            conn.exec_driver_sql("BEGIN IMMEDIATE")
+            conn.exec_driver_sql("BEGIN" if conn.get_execution_options().get(READ_ONLY) else "BEGIN IMMEDIATE")
 
         return engine
     return create_engine(settings.database_url, pool_pre_ping=True)
 
 
-def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
-    return sessionmaker(engine, expire_on_commit=False)
+def make_sessionmaker(engine: Engine, read_only: bool = False) -> sessionmaker[Session]:
+    """Sessions on ``engine``; ``read_only`` ones do not take SQLite's write lock when they begin."""
+    return sessionmaker(engine.execution_options(**{READ_ONLY: True}) if read_only else engine,
+                        expire_on_commit=False)
 
 
 @contextmanager

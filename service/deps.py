@@ -13,7 +13,9 @@ __all__ = ["get_session", "require"]
 
 
 def get_session(request: Request) -> Iterator[Session]:
-    s = request.app.state.sessions()
+    """The request's session: GET and HEAD get one that does not take the database's write lock."""
+    read = request.method in ("GET", "HEAD")
+    s = (request.app.state.read_sessions if read else request.app.state.sessions)()
     try:
         yield s
     finally:

@@ -60,8 +60,10 @@ def claim(session: Session, worker_id: str, lease_seconds: float, now: datetime 
         session.commit()
         return None
     _event(session, job_id, "claimed", worker_id)
-    session.commit()
-    return session.get(Job, job_id, populate_existing=True)
+    session.flush()
+    job = session.get(Job, job_id, populate_existing=True)
+    session.commit()  # after the read: the session is left holding no lock (expire_on_commit is off)
+    return job
 
 
 def _held(job_id: int, worker_id: str):
