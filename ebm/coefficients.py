@@ -25,7 +25,7 @@ import numpy as np
 
 from .aircraft import Aircraft
 from .atmosphere import density
-from .dynamics import DynamicsParams, coefficients_from_specific, f
+from .dynamics import DynamicsParams, coefficients_from_specific, f, specific_moments_from_rates
 from .frozen import FrozenMap
 
 __all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "COEFFICIENTS", "LATERAL_ODD"]
@@ -69,8 +69,14 @@ class CoefficientHistory:
         return len(self.data["t"])
 
 
-def coefficient_history(sh, aircraft: Aircraft) -> CoefficientHistory:
-    """The :class:`CoefficientHistory` of a smoothed history ``sh`` (:class:`ebm.estimation.SmoothedHistory`)."""
+def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None = None) -> CoefficientHistory:
+    """The :class:`CoefficientHistory` of a smoothed history ``sh`` (:class:`ebm.estimation.SmoothedHistory`).
+
+    ``aircraft`` is the one the filter ran with.  ``mass_properties``, when given, is an aircraft that
+    differs from it in mass properties only (inertia, engine angular momentum, moment reference): the
+    moments are then recomputed from the smoothed rates and angular accelerations (which do not depend
+    on the inertia the filter assumed) with its Eq. (2), without filtering again.
+    """
     S = sh.layout
     x = sh.x
     u, v, w = x[:, S.VEL].T
@@ -84,6 +90,12 @@ def coefficient_history(sh, aircraft: Aircraft) -> CoefficientHistory:
     udot, _, wdot = xdot[:, S.VEL].T
     alpha_dot = (u * wdot - w * udot) / (u * u + w * w)
     fm = x[:, S.FM]
+    if mass_properties is not None:
+        omega = x[:, S.RATES]
+        omega_dot = xdot[:, S.RATES]
+        fm = np.concatenate([fm[:, :3], specific_moments_from_rates(
+            omega, omega_dot, DynamicsParams.from_aircraft(mass_properties, S))], axis=1)
+        aircraft = mass_properties
     C = coefficients_from_specific(fm, qbar, aircraft)
     # standard deviations: through the linear map fm -> C at fixed qbar (independent states assumed)
     sig_fm = sh.sigma[:, S.FM]

@@ -1,0 +1,157 @@
+"""Diagnosis: locate the mismatch, test the library's hypotheses, claim only what is significant and helps.
+
+For a :class:`~ebm.pipeline.RunResult`:
+
+1. :func:`ebm.discrepancy.locate` lists the located mismatches of the three
+   layers (estimation, modeling, output).
+2. Each hypothesis of :data:`ebm.hypotheses.LIBRARY` is fitted on the
+   *fit* maneuvers (the modeled ones; for the filter-based hypotheses the
+   ``max_fit_maneuvers`` whose affected channels show the largest normalised
+   innovations) and judged on the *evaluation* maneuvers (the run's held-out
+   maneuvers, else modeled maneuvers not used in the fit): cross-validation by
+   maneuver.
+3. A hypothesis is **claimed** when its likelihood-ratio test rejects "no such
+   effect" at ``significance`` (chi-square, ``k`` parameters, residual
+   autocorrelation corrected) *and* it lowers the held-out error of its
+   affected channels by at least ``min_improvement`` (mean relative change):
+   a statistically significant augmentation that does not fit unseen flights
+   better is not claimed.  Findings are ranked claimed first, then by the
+   likelihood-ratio statistic per parameter.
+4. When nothing is claimed but the located evidence holds mismatches less
+   likely than ``unexplained_p``, they are reported as unexplained, with the
+   hypotheses that came closest.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
+from .hypotheses import LIBRARY, Context, HypothesisFit
+from .maneuver import is_vane
+
+__all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose"]
+
+
+@dataclass(frozen=True)
+class DiagnosisConfig:
+    """Decision thresholds (module docstring)."""
+
+    significance: float = 1e-3
+    min_improvement: float = 0.15
+    max_fit_maneuvers: int = 3
+    max_eval_maneuvers: int = 3
+    unexplained_p: float = 1e-6
+    hypotheses: tuple[str, ...] = tuple(LIBRARY)
+    locate: LocateConfig = LocateConfig()
+
+
+@dataclass(frozen=True)
+class Finding:
+    """A tested hypothesis: the fit, the held-out error before and after per affected channel, the verdict."""
+
+    effect: str
+    layer: str
+    description: str
+    fit: HypothesisFit
+    before: dict
+    after: dict
+    improvement: float
+    claimed: bool
+    fit_maneuvers: tuple[str, ...]
+    eval_maneuvers: tuple[str, ...]
+    evidence: tuple[Evidence, ...] = ()
+    rank: int = 0
+
+    def to_dict(self) -> dict:
+        return {
+            "effect": self.effect, "rank": self.rank, "claimed": self.claimed, "layer": self.layer,
+            "description": self.description, "parameters": self.fit.parameters(),
+            "likelihood_ratio": self.fit.lr, "p_value": self.fit.p_value, "dof": len(self.fit.names),
+            "autocorrelation_factor": self.fit.tau, "evaluations": self.fit.evaluations,
+            "fit_maneuvers": list(self.fit_maneuvers), "held_out_maneuvers": list(self.eval_maneuvers),
+            "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch)} for ch in self.before},
+            "improvement": self.improvement, "evidence": [e.to_dict() for e in self.evidence],
+        }
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    findings: tuple[Finding, ...]
+    located: tuple[Evidence, ...]
+    unexplained: tuple[Evidence, ...] = ()
+    config: DiagnosisConfig = field(default_factory=DiagnosisConfig)
+
+    @property
+    def claimed(self) -> tuple[Finding, ...]:
+        return tuple(f for f in self.findings if f.claimed)
+
+    def to_dict(self) -> dict:
+        c = self.config
+        return {
+            "format": "ebm-diagnosis/1",
+            "claimed": [f.effect for f in self.claimed],
+            "findings": [f.to_dict() for f in self.findings],
+            "unexplained": [e.to_dict() for e in self.unexplained],
+            "located": [e.to_dict() for e in self.located[:200]],
+            "located_total": len(self.located),
+            "rules": {"significance": c.significance, "min_improvement": c.min_improvement,
+                      "unexplained_p": c.unexplained_p},
+        }
+
+
+def _channel_matches(ch: str, affects) -> bool:
+    return any(ch == a or (a == "vanes" and is_vane(ch)) for a in affects)
+
+
+def _score(sh, affects) -> float:
+    z = normalised_innovations(sh)
+    vals = [np.nanmean(v * v) for ch, v in z.items() if _channel_matches(ch, affects)]
+    return float(np.mean(vals)) if vals else 0.0
+
+
+def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
+    """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts."""
+    located = tuple(locate(result, config.locate))
+    by_name = {sh.name: sh for sh in result.smoothed}
+    modeled = [sh for sh in result.smoothed if sh.name not in result.holdout]
+    held = [sh for sh in result.smoothed if sh.name in result.holdout]
+    findings = []
+    for name in config.hypotheses:
+        H = LIBRARY[name]()
+        if progress:
+            progress(name)
+        if H.layer == "estimation":
+            ranked = sorted(modeled, key=lambda sh: -_score(sh, H.affects))
+            fit_set = ranked[:config.max_fit_maneuvers]
+            rest = ranked[config.max_fit_maneuvers:]
+        else:
+            fit_set, rest = modeled, []
+        eval_set = (held or rest)[:config.max_eval_maneuvers]
+        if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
+            eval_set = fit_set[-config.max_eval_maneuvers:]
+        ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
+                      by_name)
+        fit = H.fit(ctx)
+        zero = np.zeros(len(H.params))
+        if H.layer == "estimation":
+            before = H.innovation_rms(result.aircraft, ctx.eval_maneuvers, H.affects)
+            after = H.innovation_rms(*H.apply(result.aircraft, ctx.eval_maneuvers, fit.values), H.affects)
+        else:
+            fit_names = [sh.name for sh in fit_set if sh not in eval_set] or [sh.name for sh in fit_set]
+            eval_names = [sh.name for sh in eval_set]
+            before = H.equation_error_rms(ctx, zero, fit_names, eval_names)
+            after = H.equation_error_rms(ctx, fit.values, fit_names, eval_names)
+        rel = [1.0 - after[c] / before[c] for c in before if c in after and before[c] > 0]
+        improvement = float(np.mean(rel)) if rel else 0.0
+        claimed = fit.p_value < config.significance and improvement >= config.min_improvement
+        evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
+        findings.append(Finding(H.name, H.layer, H.description, fit, before, after, improvement, claimed,
+                                tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence))
+    findings.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
+    findings = tuple(Finding(**{**f.__dict__, "rank": k + 1}) for k, f in enumerate(findings))
+    unexplained = ()
+    if not any(f.claimed for f in findings):
+        unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p)[:20]
+    return Diagnosis(findings, located, unexplained, config)

@@ -1,0 +1,374 @@
+"""A library of physical hypotheses for a mismatch: each a signature, a model augmentation with physically
+meaningful parameters, and a fit.
+
+A hypothesis ``H`` with parameters ``theta`` (``theta = 0`` is the baseline the
+aircraft file describes) has a criterion ``J(theta)``: a negative
+log-likelihood, so that ``LR = 2 (J(0) - J(theta_hat)) / tau`` is
+asymptotically chi-square with ``k = len(theta)`` degrees of freedom under "no
+such effect" (``tau`` corrects for autocorrelated residuals,
+:func:`ebm.discrepancy.effective_factor`).
+
+* Hypotheses that change the **estimation model** (sensor dynamics and
+  positions) take the filter's innovation likelihood,
+  ``J = sum_k 1/2 (nu_k^T D_k^-1 nu_k + log det D_k)`` (Eqs. 23-29), with the
+  filter and smoother re-run on the augmented aircraft and logs.
+* Hypotheses about **mass properties** that the filter absorbs into the
+  moment states (engine angular momentum) recompute the coefficients from the
+  smoothed rates and angular accelerations (no re-filtering,
+  :func:`ebm.coefficients.coefficient_history` with ``mass_properties``) and
+  take the equation-error likelihood of a symmetric-airframe regression:
+  ``J = 1/2 sum (C - C_fit)^2 / sigma_C^2``, where ``Cm`` may not depend
+  linearly on the lateral rates and ``Cl``, ``Cn`` not on ``q`` (an airframe
+  symmetric about its x-z plane cannot produce those couplings
+  aerodynamically; a rotating mass can).
+
+``theta_hat`` and its covariance come from a quadratic response surface of
+``J`` around the estimate (two refinements), the covariance being ``tau``
+times the inverse Hessian.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from .aircraft import Aircraft
+from .coefficients import coefficient_history
+from .discrepancy import effective_factor
+from .estimation import EstimationError, estimate, tuning_for
+from .maneuver import Maneuver, is_vane
+from .regression import Term, design
+from .subspaces import SubspaceGrid, partition
+
+__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro"]
+
+
+def filter_nll(fr) -> float:
+    """Negative log-likelihood of a filter run's innovations (constant terms dropped)."""
+    total = 0.0
+    for k in range(fr.t.size):
+        used = fr.used[k]
+        if not used.any():
+            continue
+        L = np.linalg.cholesky(fr.D[k][np.ix_(used, used)])
+        y = np.linalg.solve(L, fr.innovation[k][used])
+        total += 0.5 * float(y @ y) + float(np.log(np.diag(L)).sum())
+    return total
+
+
+@dataclass(frozen=True)
+class HypothesisFit:
+    """The fitted augmentation: parameters with standard errors, the likelihood-ratio statistic, p-value."""
+
+    hypothesis: str
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    values: np.ndarray
+    se: np.ndarray
+    lr: float
+    p_value: float
+    tau: float
+    evaluations: int
+    message: str = ""
+
+    def parameters(self) -> dict:
+        return {n: {"value": float(v), "se": float(s), "unit": u}
+                for n, u, v, s in zip(self.names, self.units, self.values, self.se)}
+
+
+class Hypothesis:
+    """Base class: ``name`` (the effect it explains), ``layer``, ``params`` (name, unit, step, lower, upper)."""
+
+    name: str = ""
+    layer: str = ""
+    description: str = ""
+    params: tuple[tuple[str, str, float, float, float], ...] = ()
+    #: the channels (estimation/output) or coefficients (modeling) the effect shows in
+    affects: tuple[str, ...] = ()
+    max_iterations: int = 5
+
+    def apply(self, aircraft: Aircraft, maneuvers: list[Maneuver], theta) -> tuple[Aircraft, list[Maneuver]]:
+        """The aircraft and logs with the augmentation ``theta`` (what the estimation runs on)."""
+        return aircraft, maneuvers
+
+    def criterion(self, ctx: "Context", theta) -> float:
+        raise NotImplementedError
+
+    def tau(self, ctx: "Context") -> float:
+        return 1.0
+
+    # --- fit ----------------------------------------------------------------
+
+    def fit(self, ctx: "Context", start=None) -> HypothesisFit:
+        k = len(self.params)
+        lo = np.array([p[3] for p in self.params])
+        hi = np.array([p[4] for p in self.params])
+        step = np.array([p[2] for p in self.params])
+        cache: dict[tuple, float] = {}
+
+        def J(theta):
+            key = tuple(np.round(theta, 10))
+            if key not in cache:
+                cache[key] = self.criterion(ctx, np.clip(theta, lo, hi))
+            return cache[key]
+
+        zero = np.zeros(k)
+        j0 = J(zero)
+        centre = np.clip(np.zeros(k) if start is None else np.asarray(start, float), lo, hi)
+        Hm = None
+        for _ in range(self.max_iterations):
+            # a stencil inside the bounds: one-sided (c, c+s, c+2s) where c-s would leave them
+            base = centre.copy()
+            for i in range(k):
+                base[i] = min(max(base[i], lo[i] + step[i]), hi[i] - step[i])
+            pts = [base] + [base + sgn * step * e for e in np.eye(k) for sgn in (-1.0, 1.0)]
+            pts += [base + step * (np.eye(k)[i] + np.eye(k)[j]) for i, j in itertools.combinations(range(k), 2)]
+            X, y = _quadratic_design(np.array(pts) - base, step), np.array([J(p) for p in pts])
+            coef = np.linalg.lstsq(X, y, rcond=None)[0]
+            g, Hm = _gradient_hessian(coef, k, step)
+            try:
+                w = np.linalg.eigvalsh(Hm)
+            except np.linalg.LinAlgError:
+                w = np.array([-1.0])
+            if np.all(w > 0):
+                delta = -np.linalg.solve(Hm, g)
+                delta = np.clip(delta, -4 * step, 4 * step)  # trust region of four steps
+                new = np.clip(base + delta, lo, hi)
+            else:  # not convex here: move to the best point seen
+                new = np.array(min(cache, key=cache.get))
+            moved = np.abs(new - centre) / step
+            centre = new
+            step = np.maximum(step * np.where(moved < 1.0, 0.5, 1.0), 1e-9)
+            if np.all(moved < 0.2):
+                break
+        tau = self.tau(ctx)
+        jhat = min(J(centre), min(cache.values()))
+        if jhat < J(centre):
+            centre = np.array(min(cache, key=cache.get))
+        lr = max(2.0 * (j0 - jhat) / tau, 0.0)
+        try:
+            cov = tau * np.linalg.inv(Hm)
+            se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        except (np.linalg.LinAlgError, TypeError):
+            se = np.full(k, np.nan)
+        return HypothesisFit(self.name, tuple(p[0] for p in self.params), tuple(p[1] for p in self.params),
+                             centre, se, float(lr), float(stats.chi2.sf(lr, k)), float(tau), len(cache))
+
+
+def _quadratic_design(d: np.ndarray, step: np.ndarray) -> np.ndarray:
+    z = d / step
+    k = z.shape[1]
+    cols = [np.ones(len(z))] + [z[:, i] for i in range(k)] + [0.5 * z[:, i] ** 2 for i in range(k)]
+    cols += [z[:, i] * z[:, j] for i, j in itertools.combinations(range(k), 2)]
+    return np.column_stack(cols)
+
+
+def _gradient_hessian(coef, k, step):
+    g = coef[1:1 + k] / step
+    H = np.diag(coef[1 + k:1 + 2 * k])
+    for n, (i, j) in enumerate(itertools.combinations(range(k), 2)):
+        H[i, j] = H[j, i] = coef[1 + 2 * k + n]
+    H = H / np.outer(step, step)
+    return g, H
+
+
+@dataclass
+class Context:
+    """What the hypotheses work on: the run, its aircraft, the maneuvers fitted and those judged on."""
+
+    result: object
+    aircraft: Aircraft
+    fit_maneuvers: list[Maneuver]
+    eval_maneuvers: list[Maneuver]
+    smoothed: dict = field(default_factory=dict)  # name -> SmoothedHistory of the baseline
+
+    def tuning(self, aircraft):
+        return tuning_for(aircraft)
+
+
+# --------------------------------------------------------------------------------------------------------
+# estimation-model hypotheses: re-run the filter
+
+
+class _FilterHypothesis(Hypothesis):
+    layer = "estimation"
+
+    def criterion(self, ctx, theta, maneuvers=None):
+        ac, mans = self.apply(ctx.aircraft, list(ctx.fit_maneuvers if maneuvers is None else maneuvers), theta)
+        total = 0.0
+        for m in mans:
+            try:
+                sh = estimate(m, ac, tuning_for(ac), keep_filter=True)
+            except EstimationError:
+                return float("inf")
+            total += filter_nll(sh.filter_result)
+        return total
+
+    def tau(self, ctx):
+        from .discrepancy import normalised_innovations
+
+        taus = []
+        for m in ctx.fit_maneuvers:
+            sh = ctx.smoothed.get(m.name)
+            if sh is None:
+                continue
+            z = normalised_innovations(sh)
+            taus += [effective_factor(z[c]) for c in self.affects if c in z] or [effective_factor(v) for v in z.values()]
+        return float(np.mean(taus)) if taus else 1.0
+
+    def innovation_rms(self, ac, mans, channels) -> dict[str, float]:
+        """Innovation RMS [SI] per channel over ``mans`` (the held-out fit measure of this layer)."""
+        sums: dict[str, list] = {}
+        for m in mans:
+            sh = estimate(m, ac, tuning_for(ac))
+            for j, ch in enumerate(sh.channels):
+                if any(ch == c or (c == "vanes" and is_vane(ch)) for c in channels):
+                    v = sh.innovation[:, j]
+                    sums.setdefault(ch, []).append(v[np.isfinite(v)])
+        return {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}
+
+
+class VaneLag(_FilterHypothesis):
+    """Air-data vanes that lag the flow: the vane reads alpha a time ``tau`` late (a first-order lag of time
+    constant tau acts as that delay at the frequencies of flight).  Augmentation: the vane channels
+    advanced by ``tau`` before filtering."""
+
+    name = "vane-lag"
+    description = "air-data vanes respond late (first-order lag or delay)"
+    params = (("tau", "s", 0.03, 0.0, 0.5),)
+    affects = ("vanes",)
+
+    def apply(self, aircraft, maneuvers, theta):
+        tau = float(theta[0])
+        if tau == 0.0:
+            return aircraft, maneuvers
+        out = []
+        for m in maneuvers:
+            ch = dict(m.channels)
+            for k, v in m.channels.items():
+                if is_vane(k):
+                    ok = np.isfinite(v)
+                    ch[k] = np.where(ok, np.interp(m.t + tau, m.t[ok], v[ok]), np.nan)
+            out.append(dataclasses.replace(m, channels=ch))
+        return aircraft, out
+
+
+class AccelLeverArm(_FilterHypothesis):
+    """The accelerometer cluster is not where the aircraft file puts it: offset ``(dx, dy, dz)`` [m]
+    (Eq. 9's lever-arm terms then mismatch the angular rates and accelerations)."""
+
+    name = "accel-lever-arm"
+    description = "accelerometer position differs from the aircraft file"
+    params = (("dx", "m", 0.15, -3.0, 3.0), ("dy", "m", 0.15, -3.0, 3.0), ("dz", "m", 0.15, -3.0, 3.0))
+    affects = ("ax", "ay", "az")
+    max_iterations = 3
+
+    def apply(self, aircraft, maneuvers, theta):
+        if not np.any(theta):
+            return aircraft, maneuvers
+        s = aircraft.sensors
+        pos = tuple(np.add(s.accelerometer_position, np.asarray(theta, float)).tolist())
+        return aircraft.replace(sensors=dataclasses.replace(s, accelerometer_position=pos)), maneuvers
+
+
+# --------------------------------------------------------------------------------------------------------
+# mass-property hypotheses: recompute the coefficients, refit a symmetric-airframe regression
+
+_SYMMETRIC = {
+    "Cm": ("q_hat", "alpha_dot_hat", "alpha*alpha", "beta*beta", "alpha*q_hat"),
+    "Cl": ("p_hat", "r_hat", "alpha*beta", "alpha*p_hat", "alpha*r_hat", "beta*beta"),
+    "Cn": ("p_hat", "r_hat", "alpha*beta", "alpha*p_hat", "alpha*r_hat", "beta*beta"),
+}
+
+
+class _MassHypothesis(Hypothesis):
+    layer = "modeling"
+
+    def mass_properties(self, aircraft, theta) -> Aircraft:
+        raise NotImplementedError
+
+    def apply(self, aircraft, maneuvers, theta):
+        return (self.mass_properties(aircraft, theta) if np.any(theta) else aircraft), maneuvers
+
+    def histories(self, ctx, theta, names):
+        trial = self.mass_properties(ctx.aircraft, theta) if np.any(theta) else None
+        return [coefficient_history(ctx.smoothed[n], ctx.aircraft, trial) for n in names if n in ctx.smoothed]
+
+    def _fixed_fits(self, ctx, hs, coef):
+        """Per subspace a weighted least-squares fit of ``coef`` on a fixed design (forced terms, the whole
+        symmetric pool, the controls): {subspace: (terms, parameters)}; subspaces too small or
+        ill-conditioned for it are left out."""
+        parts = partition(hs, SubspaceGrid.from_config(ctx.aircraft.subspaces))
+        names = ("alpha", "beta") + _SYMMETRIC[coef] + tuple(ctx.aircraft.controls)
+        fits = {}
+        for sid, ss in parts.items():
+            d = ss.data
+            terms = [Term.build(n, d) for n in names if all(f in d for f in n.split("*"))]
+            X = design(terms, d)
+            if ss.n < 4 * X.shape[1] or np.linalg.cond(X / np.maximum(np.linalg.norm(X, axis=0), 1e-300)) > 1e6:
+                continue
+            w = 1.0 / np.asarray(d[f"sigma_{coef}"])
+            b = np.linalg.lstsq(X * w[:, None], np.asarray(d[coef]) * w, rcond=None)[0]
+            fits[sid] = (terms, b, ss)
+        return fits
+
+    def criterion(self, ctx, theta):
+        # a fixed design makes J a smooth function of theta (exactly quadratic where the coefficients are
+        # linear in it, as they are in the angular momentum and the inertia)
+        hs = self.histories(ctx, theta, [m.name for m in ctx.fit_maneuvers])
+        total = 0.0
+        for coef in self.affects:
+            for terms, b, ss in self._fixed_fits(ctx, hs, coef).values():
+                d = ss.data
+                r = (np.asarray(d[coef]) - design(terms, d) @ b) / np.asarray(d[f"sigma_{coef}"])
+                total += 0.5 * float(r @ r)
+        return total
+
+    def tau(self, ctx):
+        hs = self.histories(ctx, np.zeros(len(self.params)), [m.name for m in ctx.fit_maneuvers])
+        taus = []
+        for coef in self.affects:
+            for terms, b, ss in self._fixed_fits(ctx, hs, coef).values():
+                if ss.n > 40:
+                    d = ss.data  # samples in maneuver and time order
+                    taus.append(effective_factor((np.asarray(d[coef]) - design(terms, d) @ b) / d[f"sigma_{coef}"]))
+        return float(np.median(taus)) if taus else 1.0
+
+    def equation_error_rms(self, ctx, theta, fit_names, eval_names) -> dict[str, float]:
+        """RMS of the held-out maneuvers' coefficients minus the fixed-design fits of ``fit_names``, over the
+        held-out samples that fall in fitted subspaces (this layer's held-out fit)."""
+        hs_fit = self.histories(ctx, theta, fit_names)
+        hs_eval = self.histories(ctx, theta, eval_names)
+        grid = SubspaceGrid.from_config(ctx.aircraft.subspaces)
+        held = partition(hs_eval, grid)
+        out = {}
+        for coef in self.affects:
+            res = []
+            for sid, (terms, b, _) in self._fixed_fits(ctx, hs_fit, coef).items():
+                if sid in held:
+                    d = held[sid].data
+                    res.append(np.asarray(d[coef]) - design(terms, d) @ b)
+            out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
+        return out
+
+
+class EngineGyro(_MassHypothesis):
+    """A rotating engine/propeller the aircraft file leaves out: angular momentum ``H`` [kg m^2/s] along
+    +x_b adds the gyroscopic moments ``(0, -H r, H q)`` (the C3, C7, C10-type terms of Eq. 2), which the
+    estimated moments then carry as a Cm linear in r and a Cn linear in q."""
+
+    name = "engine-gyro"
+    description = "engine/propeller angular momentum (gyroscopic moments)"
+    params = (("H", "kg m^2/s", 300.0, -20000.0, 20000.0),)
+    affects = ("Cm", "Cn")
+
+    def mass_properties(self, aircraft, theta):
+        H = np.add(aircraft.engine_angular_momentum, [float(theta[0]), 0.0, 0.0])
+        return aircraft.replace(engine_angular_momentum=tuple(H.tolist()))
+
+
+#: The library, in the order hypotheses are tried.
+LIBRARY: dict[str, type[Hypothesis]] = {cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro)}
