@@ -59,6 +59,29 @@ Writes the results folder
   OUT/figures/*.png               the paper's figures 1-10
 """
 
+_DIAGNOSE_DESCRIPTION = """\
+Find the physics the identified model left out, from a results folder of
+'ebm run' (which keeps its inputs in inputs/ and run.json).
+
+The run is repeated from its inputs; then:
+1. locate: where the filter's innovations are biased, coloured or out of
+   their chi-square bounds (maneuver, channel, time window), which subspace
+   fits lack fit, which validation channels depart, each with a p-value;
+2. test each hypothesis of the library (vane-lag: air-data vanes that lag;
+   accel-lever-arm: accelerometer elsewhere than the aircraft file says;
+   engine-gyro: a rotating engine's angular momentum): fit its physical
+   parameters by maximum likelihood, with standard errors and a
+   likelihood-ratio test against "no such effect";
+3. claim an effect only when the test is significant (p < 0.001) and the
+   augmentation lowers the held-out error of its channels by at least 15 %
+   (fitted on the modeled maneuvers, judged on the held-out ones).
+
+Writes RESULTS_DIR/diagnosis.json (findings with parameters, statistics,
+held-out error before and after; the located evidence), figures/diagnosis-*.png
+and, per claimed effect, augmented/<effect>/ (aircraft.json, model.json,
+validation.json of the run repeated with the augmentation).
+"""
+
 _EVALUATE_DESCRIPTION = """\
 Evaluate an identified model at the points of a CSV file.
 
@@ -175,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "replace the results of an earlier run in DIR", "print only errors")
     r.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
     r.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
+    r.add_argument("--no-diagnose", action="store_true",
+                   help="skip the diagnosis of missing physics (run it later with 'ebm diagnose OUT')")
     rc = RegressionConfig()
     r.add_argument("--f-enter", type=float, default=rc.f_enter, metavar="F",
                    help=f"partial F a candidate term needs to enter a fit (default {rc.f_enter:g}; see ebm.regression "
@@ -197,6 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     d.add_argument("--force", action="store_true", help="replace an earlier demo in DIR")
     d.set_defaults(func=_demo)
+
+    dg = sub.add_parser("diagnose", help="find the physics the model left out", description=_DIAGNOSE_DESCRIPTION,
+                        formatter_class=_Formatter)
+    dg.add_argument("results", metavar="RESULTS_DIR", help="results folder of 'ebm run' (it keeps its inputs)")
+    dg.add_argument("--hypotheses", nargs="+", default=None, metavar="NAME",
+                    help="test only these (default: the whole library)")
+    dg.add_argument("--no-figures", action="store_true", help="skip the figures")
+    dg.add_argument("--force", action="store_true", help="replace an earlier diagnosis.json and augmented/")
+    dg.set_defaults(func=_diagnose)
 
     env = ("Settings come from the environment: EBM_DATABASE_URL (default sqlite:///<EBM_DATA_DIR>/ebm.sqlite3), "
            "EBM_DATA_DIR (default ./ebm-data), EBM_MAX_UPLOAD_BYTES, EBM_LEASE_SECONDS, EBM_MAX_ATTEMPTS.")
@@ -225,6 +259,48 @@ def build_parser() -> argparse.ArgumentParser:
     tc.add_argument("--label", default="", help="who or what the token is for")
     tc.set_defaults(func=_token_create)
     return parser
+
+
+def _diagnose(args) -> int:
+    from .hypotheses import LIBRARY
+    from .io import read_inputs
+    from .pipeline import run
+
+    root = Path(args.results)
+    if not root.is_dir():
+        raise _UsageError(f"{root}: no such results folder")
+    unknown = [h for h in (args.hypotheses or ()) if h not in LIBRARY]
+    if unknown:
+        raise _UsageError(f"--hypotheses {', '.join(unknown)}: unknown (library: {', '.join(LIBRARY)})")
+    _prepare_out(root, ("diagnosis.json", "augmented"), args.force)
+    aircraft, logs, holdout, reg = read_inputs(root)
+    config = RegressionConfig(**reg)
+    print(f"re-running {len(logs)} maneuvers of {aircraft.name} from {root / 'inputs'}")
+    result = run(logs, aircraft, holdout, config=config, progress=lambda stage, name: print(f"  {stage:12s} {name}"))
+    _diagnose_and_report(result, root, not args.no_figures, print, config, args.hypotheses)
+    return 0
+
+
+def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypotheses=None) -> None:
+    from .diagnosis import DiagnosisConfig, augmented_runs, diagnose
+    from .io import write_diagnosis
+
+    t0 = time.perf_counter()
+    dcfg = DiagnosisConfig() if hypotheses is None else DiagnosisConfig(hypotheses=tuple(hypotheses))
+    say("\ndiagnosis (hypotheses fitted on the modeled maneuvers, judged on held-out ones):")
+    d = diagnose(result, dcfg, progress=lambda name: say(f"  {'hypothesis':12s} {name}"))
+    aug = augmented_runs(result, d, config, progress=lambda name: say(f"  {'augmented':12s} {name}"))
+    write_diagnosis(out, d, result, aug, figures=figures)
+    say(f"done in {time.perf_counter() - t0:.0f} s")
+    for f in d.findings:
+        pars = ", ".join(f"{k} = {v['value']:.4g} +- {v['se']:.2g} {v['unit']}" for k, v in f.fit.parameters().items())
+        verdict = "CLAIMED" if f.claimed else "not claimed"
+        say(f"  {f.rank}. {f.effect:16s} {verdict:12s} {pars}; LR {f.fit.lr:.1f} (p {f.fit.p_value:.2g}), "
+            f"held-out {f.layer} error {-100 * f.improvement:+.0f} %")
+    if not d.claimed:
+        say("  no effect claimed" + (f"; {len(d.unexplained)} mismatches stay unexplained (diagnosis.json)"
+                                     if d.unexplained else ""))
+    say(f"  -> {out / 'diagnosis.json'}" + (f", augmented models in {out / 'augmented'}" if aug else ""))
 
 
 def _service_db():
@@ -429,14 +505,15 @@ def _read_logs(paths, aircraft):
 
 
 def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
-                    config: RegressionConfig = RegressionConfig()) -> tuple[object, int]:
-    from .io import write_run
+                    config: RegressionConfig = RegressionConfig(), inputs=None) -> tuple[object, int]:
+    from .io import write_inputs, write_run
     from .pipeline import run
 
     t0 = time.perf_counter()
     result = run(logs, aircraft, holdout, config=config, progress=lambda stage, name: say(f"  {stage:12s} {name}"))
     say(f"  {'write':12s} {out}")
     write_run(out, result, figures=figures)
+    write_inputs(out, aircraft, logs if inputs is None else inputs, holdout, config)
     say(f"done in {time.perf_counter() - t0:.0f} s\n")
     say(result.counts.format("Samples per subspace used for modeling (Table 1 layout)"))
     n_fit = sum(f.status == "fitted" for f in result.model.fits.values())
@@ -469,13 +546,17 @@ def _run(args) -> int:
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
-    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "figures"), args.force)
+    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "figures",
+                       "inputs", "run.json", "diagnosis.json", "augmented"), args.force)
     logs, failed = _read_logs(paths, aircraft)
     for _, why in failed:
         print(f"ebm run: {why}", file=sys.stderr)
     say = (lambda *a: None) if args.quiet else print
     say(f"{len(logs)} maneuvers of {aircraft.name}")
-    _, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config)
+    result, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config,
+                                       inputs=[p for p in paths if p.stem not in {n for n, _ in failed}])
+    if not args.no_diagnose:
+        _diagnose_and_report(result, out, not args.no_figures, say, config)
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
 

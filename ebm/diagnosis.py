@@ -63,6 +63,8 @@ class Finding:
     eval_maneuvers: tuple[str, ...]
     evidence: tuple[Evidence, ...] = ()
     rank: int = 0
+    #: for the figures: {channel: (maneuver, t_before, before, t_after, after)} of the first held-out maneuver
+    series: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_dict(self) -> dict:
         return {
@@ -134,24 +136,54 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
                       by_name)
         fit = H.fit(ctx)
-        zero = np.zeros(len(H.params))
-        if H.layer == "estimation":
-            before = H.innovation_rms(result.aircraft, ctx.eval_maneuvers, H.affects)
-            after = H.innovation_rms(*H.apply(result.aircraft, ctx.eval_maneuvers, fit.values), H.affects)
-        else:
-            fit_names = [sh.name for sh in fit_set if sh not in eval_set] or [sh.name for sh in fit_set]
-            eval_names = [sh.name for sh in eval_set]
-            before = H.equation_error_rms(ctx, zero, fit_names, eval_names)
-            after = H.equation_error_rms(ctx, fit.values, fit_names, eval_names)
+        before, series_before = H.held_out(ctx, np.zeros(len(H.params)))
+        after, series_after = H.held_out(ctx, fit.values)
+        series = {ch: (m, t, y, series_after[ch][1], series_after[ch][2])
+                  for ch, (m, t, y) in series_before.items() if ch in series_after}
         rel = [1.0 - after[c] / before[c] for c in before if c in after and before[c] > 0]
         improvement = float(np.mean(rel)) if rel else 0.0
         claimed = fit.p_value < config.significance and improvement >= config.min_improvement
         evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
         findings.append(Finding(H.name, H.layer, H.description, fit, before, after, improvement, claimed,
-                                tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence))
+                                tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence,
+                                series=series))
     findings.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
     findings = tuple(Finding(**{**f.__dict__, "rank": k + 1}) for k, f in enumerate(findings))
     unexplained = ()
     if not any(f.claimed for f in findings):
         unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p)[:20]
     return Diagnosis(findings, located, unexplained, config)
+
+
+def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
+    """For each claimed finding, the run repeated with its augmentation: {effect: RunResult}.
+
+    Its validation against the baseline's is the output layer's before/after (held-out Theil per channel).
+    """
+    from .pipeline import run
+    from .regression import RegressionConfig
+
+    config = config or RegressionConfig()
+    out = {}
+    maneuvers = [sh.maneuver for sh in result.smoothed]
+    for f in diagnosis.claimed:
+        if progress:
+            progress(f.effect)
+        H = LIBRARY[f.effect]()
+        aircraft, mans = H.apply(result.aircraft, maneuvers, f.fit.values)
+        out[f.effect] = run(mans, aircraft, result.holdout, config=config)
+    return out
+
+
+def output_comparison(before, after) -> dict:
+    """Held-out validation before and after: {maneuver: {channel: {theil_before, theil_after, rms_before,
+    rms_after}}} over the maneuvers held out of the modeling."""
+    b = {v.maneuver: v for v in before.validation if v.held_out}
+    out = {}
+    for v in after.validation:
+        if v.maneuver in b:
+            ref = {c.channel: c for c in b[v.maneuver].channels}
+            out[v.maneuver] = {c.channel: {"theil_before": ref[c.channel].theil, "theil_after": c.theil,
+                                           "rms_before": ref[c.channel].rms, "rms_after": c.rms}
+                               for c in v.channels if c.channel in ref}
+    return out

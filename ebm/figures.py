@@ -199,3 +199,34 @@ def paper_figures(result) -> dict:
     figs["fig09_Cn_vs_beta"] = _static_vs(model, parts, "Cn", "beta", a_rows, "Cn [-]", "Static Cn vs beta (subspace means)")
     figs["fig10_validation_stall"] = _fig10(result)
     return figs
+
+
+def diagnosis_figures(diagnosis, top: int = 3) -> dict:
+    """Per finding (the claimed ones, else the ``top`` best): the held-out residual of each affected channel
+    before and after the augmentation over time, with the located windows of that maneuver shaded."""
+    figs = {}
+    chosen = [f for f in diagnosis.findings if f.claimed] or list(diagnosis.findings[:top])
+    for f in chosen:
+        chans = list(f.series)[:3]
+        if not chans:
+            continue
+        fig, axes = plt.subplots(len(chans), 1, figsize=(6.4, 2.2 * len(chans) + 0.8), sharex=True, squeeze=False)
+        for ax, ch in zip(axes[:, 0], chans):
+            man, t0, y0, t1, y1 = f.series[ch]
+            ax.plot(t0, y0, lw=0.7, label="baseline")
+            ax.plot(t1, y1, lw=0.7, label=f"with {f.effect}")
+            for e in diagnosis.located:
+                for m, a, b in e.windows:
+                    if m == man and ch in e.channels:
+                        ax.axvspan(a, b, color="0.85", zorder=0)
+            unit = "-" if f.layer == "modeling" else "SI"
+            what = "equation error" if f.layer == "modeling" else "innovation"
+            ax.set_ylabel(f"{ch} {what} [{unit}]", fontsize=8)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7)
+        axes[0, 0].set_title(f"{f.effect} ({'claimed' if f.claimed else 'not claimed'}): held-out {man}; "
+                             f"shaded: located windows", fontsize=9)
+        axes[-1, 0].set_xlabel("t [s]")
+        fig.tight_layout()
+        figs[f"diagnosis-{f.effect}"] = fig
+    return figs

@@ -40,10 +40,12 @@ from .coefficients import coefficient_history
 from .discrepancy import effective_factor
 from .estimation import EstimationError, estimate, tuning_for
 from .maneuver import Maneuver, is_vane
+from .measurements import h, measurement_model
 from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
-__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro"]
+__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro",
+           "advance"]
 
 
 def filter_nll(fr) -> float:
@@ -219,16 +221,27 @@ class _FilterHypothesis(Hypothesis):
             taus += [effective_factor(z[c]) for c in self.affects if c in z] or [effective_factor(v) for v in z.values()]
         return float(np.mean(taus)) if taus else 1.0
 
-    def innovation_rms(self, ac, mans, channels) -> dict[str, float]:
-        """Innovation RMS [SI] per channel over ``mans`` (the held-out fit measure of this layer)."""
+    def held_out(self, ctx, theta) -> tuple[dict[str, float], dict]:
+        """RMS [SI] per affected channel of the *smoothed* residuals ``z - h(x_smoothed)`` over the evaluation
+        maneuvers with the augmentation ``theta`` (this layer's held-out fit), and the first maneuver's
+        residual histories ``{channel: (maneuver, t, residual)}``.
+
+        Smoothed, not filtered: the filter's one-step predictions lag a fast-moving state a little, and an
+        advanced or re-placed sensor can then shrink the innovations without being closer to the truth.
+        """
+        ac, mans = self.apply(ctx.aircraft, list(ctx.eval_maneuvers), theta)
         sums: dict[str, list] = {}
+        series = {}
         for m in mans:
             sh = estimate(m, ac, tuning_for(ac))
-            for j, ch in enumerate(sh.channels):
-                if any(ch == c or (c == "vanes" and is_vane(ch)) for c in channels):
-                    v = sh.innovation[:, j]
+            mm = measurement_model(ac, sh.channels, sh.layout)
+            yhat = h(0.0, sh.x, None, mm)
+            for j, ch in enumerate(mm.channels):
+                if any(ch == c or (c == "vanes" and is_vane(ch)) for c in self.affects):
+                    v = np.asarray(m[ch], dtype=float) - yhat[:, j]
                     sums.setdefault(ch, []).append(v[np.isfinite(v)])
-        return {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}
+                    series.setdefault(ch, (m.name, sh.t, v))
+        return {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}, series
 
 
 class VaneLag(_FilterHypothesis):
@@ -250,10 +263,32 @@ class VaneLag(_FilterHypothesis):
             ch = dict(m.channels)
             for k, v in m.channels.items():
                 if is_vane(k):
-                    ok = np.isfinite(v)
-                    ch[k] = np.where(ok, np.interp(m.t + tau, m.t[ok], v[ok]), np.nan)
+                    ch[k] = advance(m.t, v, tau)
             out.append(dataclasses.replace(m, channels=ch))
         return aircraft, out
+
+
+def advance(t: np.ndarray, v: np.ndarray, tau: float) -> np.ndarray:
+    """``v(t + tau)`` by an ideal fractional delay (a phase shift in the frequency domain).
+
+    All-pass: the noise keeps its variance and spectrum (interpolating between samples would average the
+    noise down and reward any shift).  The linear trend between the ends is removed first and the record
+    mirrored, so the periodic extension has no jump; missing samples are bridged linearly and stay missing.
+    """
+    v = np.asarray(v, dtype=float)
+    ok = np.isfinite(v)
+    if ok.sum() < 4:
+        return v.copy()
+    x = np.interp(t, t[ok], v[ok])
+    dt = float(np.median(np.diff(t)))
+    if np.max(np.abs(np.diff(t) - dt)) > 1e-6 * max(dt, 1e-12):
+        return np.where(ok, np.interp(t + tau, t, x), np.nan)  # not uniform: the best a log allows
+    trend = x[0] + (x[-1] - x[0]) * (t - t[0]) / (t[-1] - t[0])
+    y = np.concatenate([x - trend, (x - trend)[::-1]])
+    f = np.fft.rfftfreq(y.size, dt)
+    shifted = np.fft.irfft(np.fft.rfft(y) * np.exp(2j * np.pi * f * tau), n=y.size)[: x.size]
+    trend_shifted = x[0] + (x[-1] - x[0]) * (t + tau - t[0]) / (t[-1] - t[0])
+    return np.where(ok, shifted + trend_shifted, np.nan)
 
 
 class AccelLeverArm(_FilterHypothesis):
@@ -337,22 +372,32 @@ class _MassHypothesis(Hypothesis):
                     taus.append(effective_factor((np.asarray(d[coef]) - design(terms, d) @ b) / d[f"sigma_{coef}"]))
         return float(np.median(taus)) if taus else 1.0
 
-    def equation_error_rms(self, ctx, theta, fit_names, eval_names) -> dict[str, float]:
-        """RMS of the held-out maneuvers' coefficients minus the fixed-design fits of ``fit_names``, over the
-        held-out samples that fall in fitted subspaces (this layer's held-out fit)."""
+    def held_out(self, ctx, theta) -> tuple[dict[str, float], dict]:
+        """RMS of the evaluation maneuvers' coefficients minus the fixed-design fits of the fit maneuvers,
+        over the held-out samples that fall in fitted subspaces (this layer's held-out fit), and the first
+        evaluation maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
+        eval_names = [m.name for m in ctx.eval_maneuvers]
+        fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
         hs_fit = self.histories(ctx, theta, fit_names)
         hs_eval = self.histories(ctx, theta, eval_names)
         grid = SubspaceGrid.from_config(ctx.aircraft.subspaces)
         held = partition(hs_eval, grid)
-        out = {}
+        out, series = {}, {}
         for coef in self.affects:
-            res = []
+            res, first = [], []
             for sid, (terms, b, _) in self._fixed_fits(ctx, hs_fit, coef).items():
                 if sid in held:
-                    d = held[sid].data
-                    res.append(np.asarray(d[coef]) - design(terms, d) @ b)
+                    ss = held[sid]
+                    e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
+                    res.append(e)
+                    sel = np.asarray(ss.maneuver) == eval_names[0]
+                    first.append(np.column_stack([np.asarray(ss.data["t"])[sel], e[sel]]))
             out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
-        return out
+            if first:
+                te = np.concatenate(first)
+                te = te[np.argsort(te[:, 0])]
+                series[coef] = (eval_names[0], te[:, 0], te[:, 1])
+        return out, series
 
 
 class EngineGyro(_MassHypothesis):

@@ -51,6 +51,9 @@ __all__ = [
     "parse_aircraft",
     "resolve_aircraft",
     "write_aircraft",
+    "write_inputs",
+    "write_diagnosis",
+    "read_inputs",
     "jsonable",
     "write_json",
     "write_table",
@@ -726,6 +729,100 @@ def write_run(out_dir: str | os.PathLike, result, figures: bool = True) -> dict[
 
         written["figures"] = write_figures(out / "figures", paper_figures(result))
     return written
+
+
+def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmented=None,
+                    figures: bool = True) -> list[Path]:
+    """``diagnosis.json``, the figures ``figures/diagnosis-<effect>.png`` and, per claimed finding in
+    ``augmented`` ({effect: RunResult of the augmented run}), ``augmented/<effect>/aircraft.json``,
+    ``model.json`` and ``validation.json`` (the augmented model beside the baseline), with the held-out
+    output fit before and after in the finding.  Returns the paths written."""
+    import shutil
+
+    from .diagnosis import output_comparison
+
+    out = Path(out_dir)
+    body = diagnosis.to_dict()
+    written = []
+    # nothing of an earlier diagnosis may pass for this one's
+    if (out / "augmented").is_dir():
+        shutil.rmtree(out / "augmented")
+    for old in (out / "figures").glob("diagnosis-*.png"):
+        old.unlink()
+    for effect, res in (augmented or {}).items():
+        folder = out / "augmented" / effect
+        written.append(write_aircraft(folder / "aircraft.json", res.aircraft))
+        written.append(write_json(folder / "model.json", res.model.to_dict()))
+        written.append(write_json(folder / "validation.json", validation_table(res)))
+        for f in body["findings"]:
+            if f["effect"] == effect:
+                f["augmented_model"] = f"augmented/{effect}/model.json"
+                f["augmented_aircraft"] = f"augmented/{effect}/aircraft.json"
+                if baseline is not None:
+                    f["held_out_output"] = output_comparison(baseline, res)
+    written.insert(0, write_json(out / "diagnosis.json", body))
+    if figures:
+        from .figures import diagnosis_figures
+
+        written += write_figures(out / "figures", diagnosis_figures(diagnosis))
+    return written
+
+
+RUN_FORMAT = "ebm-run/1"
+
+
+def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(), regression=None) -> Path:
+    """Keep a run's inputs in its results folder, so that it can be diagnosed or repeated from there.
+
+    ``inputs/aircraft.json`` (the aircraft as an Aircraft file v1), ``inputs/logs/`` (each log: a path's
+    bytes copied unchanged, a :class:`~ebm.maneuver.Maneuver` written as a Maneuver log v1) and
+    ``run.json`` (format, holdout, regression settings, the log files).  Returns the path of run.json.
+    """
+    import shutil
+
+    out = Path(out_dir)
+    folder = out / "inputs" / "logs"
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    write_aircraft(out / "inputs" / "aircraft.json", aircraft)
+    names = []
+    for item in logs:
+        if isinstance(item, Maneuver):
+            name = f"{item.name}.csv"
+            write_maneuver_log(folder / name, item)
+        else:
+            name = Path(item).name
+            shutil.copyfile(item, folder / name)
+        names.append(name)
+    reg = {} if regression is None else {"f_enter": regression.f_enter, "f_remove": regression.f_remove,
+                                         "max_lack_of_fit": regression.max_lack_of_fit}
+    return write_json(out / "run.json", {"format": RUN_FORMAT, "aircraft": "inputs/aircraft.json",
+                                         "logs": [f"inputs/logs/{n}" for n in names], "holdout": list(holdout),
+                                         "regression": reg})
+
+
+def read_inputs(results_dir: str | os.PathLike):
+    """The inputs :func:`write_inputs` kept: (aircraft, maneuvers, holdout, regression settings dict).
+
+    Raises ValueError naming the file when run.json is missing or malformed, LogError/AircraftError for
+    the inputs themselves.
+    """
+    root = Path(results_dir)
+    path = root / "run.json"
+    try:
+        run = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: missing; {root} is not a results folder of 'ebm run' (or one older than "
+                         f"ebm 0.1's inputs/); run 'ebm run' again") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot be read as JSON ({e})") from None
+    if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
+        raise ValueError(f"{path}: format {run.get('format') if isinstance(run, dict) else None!r}, "
+                         f"expected {RUN_FORMAT!r}")
+    aircraft = load_aircraft(root / run["aircraft"])
+    logs = [read_maneuver_log(root / p, controls=aircraft.controls) for p in run["logs"]]
+    return aircraft, logs, tuple(run.get("holdout", ())), dict(run.get("regression", {}))
 
 
 def load_model(path: str | os.PathLike):
