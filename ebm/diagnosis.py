@@ -13,7 +13,8 @@ For a :class:`~ebm.pipeline.RunResult`:
 3. A hypothesis is **claimed** when its likelihood-ratio test rejects "no such
    effect" at ``significance`` (chi-square, ``k`` parameters, residual
    autocorrelation corrected) *and* it lowers the held-out error of its
-   affected channels by at least ``min_improvement`` (mean relative change):
+   affected channels by at least ``min_improvement``
+   (:func:`pooled_improvement`):
    a statistically significant augmentation that does not fit unseen flights
    better is not claimed.  Findings are ranked claimed first, then by the
    likelihood-ratio statistic per parameter.
@@ -31,7 +32,8 @@ from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
 from .hypotheses import LIBRARY, Context, HypothesisFit
 from .maneuver import is_vane
 
-__all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose"]
+__all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
+           "output_comparison"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,21 @@ def _score(sh, affects) -> float:
     return float(np.mean(vals)) if vals else 0.0
 
 
+def pooled_improvement(before: dict, after: dict) -> float:
+    """How much lower the held-out error of the affected channels is: ``1 - sqrt(sum a_c^2 / sum b_c^2)`` with
+    each channel's before and after errors divided by the smaller of the two (about its noise floor), so
+    every channel weighs alike and a channel the effect does not touch counts as 1 either way."""
+    num = den = 0.0
+    for c, b in before.items():
+        a = after.get(c)
+        if a is None or not (np.isfinite(a) and np.isfinite(b)) or min(a, b) <= 0:
+            continue
+        floor = min(a, b)
+        num += (a / floor) ** 2
+        den += (b / floor) ** 2
+    return float(1.0 - np.sqrt(num / den)) if den > 0 else 0.0
+
+
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
     """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts."""
     located = tuple(locate(result, config.locate))
@@ -134,14 +151,13 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
             eval_set = fit_set[-config.max_eval_maneuvers:]
         ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
-                      by_name)
+                      by_name, [sh.maneuver for sh in modeled])
         fit = H.fit(ctx)
         before, series_before = H.held_out(ctx, np.zeros(len(H.params)))
         after, series_after = H.held_out(ctx, fit.values)
         series = {ch: (m, t, y, series_after[ch][1], series_after[ch][2])
                   for ch, (m, t, y) in series_before.items() if ch in series_after}
-        rel = [1.0 - after[c] / before[c] for c in before if c in after and before[c] > 0]
-        improvement = float(np.mean(rel)) if rel else 0.0
+        improvement = pooled_improvement(before, after)
         claimed = fit.p_value < config.significance and improvement >= config.min_improvement
         evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
         findings.append(Finding(H.name, H.layer, H.description, fit, before, after, improvement, claimed,

@@ -90,6 +90,8 @@ class Hypothesis:
     params: tuple[tuple[str, str, float, float, float], ...] = ()
     #: the channels (estimation/output) or coefficients (modeling) the effect shows in
     affects: tuple[str, ...] = ()
+    #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
+    coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
 
     def apply(self, aircraft: Aircraft, maneuvers: list[Maneuver], theta) -> tuple[Aircraft, list[Maneuver]]:
@@ -186,6 +188,8 @@ class Context:
     fit_maneuvers: list[Maneuver]
     eval_maneuvers: list[Maneuver]
     smoothed: dict = field(default_factory=dict)  # name -> SmoothedHistory of the baseline
+    #: the maneuvers a held-out equation error is fitted on (default: the fit maneuvers)
+    reference_maneuvers: list = field(default_factory=list)
 
     def tuning(self, aircraft):
         return tuning_for(aircraft)
@@ -229,6 +233,8 @@ class _FilterHypothesis(Hypothesis):
         Smoothed, not filtered: the filter's one-step predictions lag a fast-moving state a little, and an
         advanced or re-placed sensor can then shrink the innovations without being closer to the truth.
         """
+        if self.coefficients:
+            return self._held_out_equation_error(ctx, theta)
         ac, mans = self.apply(ctx.aircraft, list(ctx.eval_maneuvers), theta)
         sums: dict[str, list] = {}
         series = {}
@@ -242,6 +248,19 @@ class _FilterHypothesis(Hypothesis):
                     sums.setdefault(ch, []).append(v[np.isfinite(v)])
                     series.setdefault(ch, (m.name, sh.t, v))
         return {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}, series
+
+
+    def _held_out_equation_error(self, ctx, theta):
+        """Re-estimate the fit and evaluation maneuvers with ``theta`` and compare their coefficients."""
+        eval_names = {m.name for m in ctx.eval_maneuvers}
+        reference = [m for m in (ctx.reference_maneuvers or ctx.fit_maneuvers) if m.name not in eval_names]
+        ac, fit_m = self.apply(ctx.aircraft, reference or list(ctx.fit_maneuvers), theta)
+        _, eval_m = self.apply(ctx.aircraft, list(ctx.eval_maneuvers), theta)
+
+        def histories(mans):
+            return [coefficient_history(estimate(m, ac, tuning_for(ac)), ac) for m in mans]
+
+        return equation_error(ac, histories(fit_m), histories(eval_m), self.coefficients)
 
 
 class VaneLag(_FilterHypothesis):
@@ -299,6 +318,9 @@ class AccelLeverArm(_FilterHypothesis):
     description = "accelerometer position differs from the aircraft file"
     params = (("dx", "m", 0.15, -3.0, 3.0), ("dy", "m", 0.15, -3.0, 3.0), ("dz", "m", 0.15, -3.0, 3.0))
     affects = ("ax", "ay", "az")
+    #: judged on the force coefficients: the smoother fits the accelerometers either way, but the wrong
+    #: lever arm leaves rate and angular-acceleration terms in CX, CY, CZ that no aerodynamic term explains
+    coefficients = ("CX", "CY", "CZ")
     max_iterations = 3
 
     def apply(self, aircraft, maneuvers, theta):
@@ -312,11 +334,11 @@ class AccelLeverArm(_FilterHypothesis):
 # --------------------------------------------------------------------------------------------------------
 # mass-property hypotheses: recompute the coefficients, refit a symmetric-airframe regression
 
-_SYMMETRIC = {
-    "Cm": ("q_hat", "alpha_dot_hat", "alpha*alpha", "beta*beta", "alpha*q_hat"),
-    "Cl": ("p_hat", "r_hat", "alpha*beta", "alpha*p_hat", "alpha*r_hat", "beta*beta"),
-    "Cn": ("p_hat", "r_hat", "alpha*beta", "alpha*p_hat", "alpha*r_hat", "beta*beta"),
-}
+_LONGITUDINAL = ("q_hat", "alpha_dot_hat", "alpha*alpha", "beta*beta", "alpha*q_hat")
+_LATERAL = ("p_hat", "r_hat", "alpha*beta", "alpha*p_hat", "alpha*r_hat", "beta*beta")
+#: candidate terms a symmetric airframe allows: longitudinal coefficients even in the lateral motion
+_SYMMETRIC = {"CX": _LONGITUDINAL, "CZ": _LONGITUDINAL, "Cm": _LONGITUDINAL,
+              "CY": _LATERAL, "Cl": _LATERAL, "Cn": _LATERAL}
 
 
 class _MassHypothesis(Hypothesis):
@@ -333,22 +355,7 @@ class _MassHypothesis(Hypothesis):
         return [coefficient_history(ctx.smoothed[n], ctx.aircraft, trial) for n in names if n in ctx.smoothed]
 
     def _fixed_fits(self, ctx, hs, coef):
-        """Per subspace a weighted least-squares fit of ``coef`` on a fixed design (forced terms, the whole
-        symmetric pool, the controls): {subspace: (terms, parameters)}; subspaces too small or
-        ill-conditioned for it are left out."""
-        parts = partition(hs, SubspaceGrid.from_config(ctx.aircraft.subspaces))
-        names = ("alpha", "beta") + _SYMMETRIC[coef] + tuple(ctx.aircraft.controls)
-        fits = {}
-        for sid, ss in parts.items():
-            d = ss.data
-            terms = [Term.build(n, d) for n in names if all(f in d for f in n.split("*"))]
-            X = design(terms, d)
-            if ss.n < 4 * X.shape[1] or np.linalg.cond(X / np.maximum(np.linalg.norm(X, axis=0), 1e-300)) > 1e6:
-                continue
-            w = 1.0 / np.asarray(d[f"sigma_{coef}"])
-            b = np.linalg.lstsq(X * w[:, None], np.asarray(d[coef]) * w, rcond=None)[0]
-            fits[sid] = (terms, b, ss)
-        return fits
+        return fixed_fits(ctx.aircraft, hs, coef)
 
     def criterion(self, ctx, theta):
         # a fixed design makes J a smooth function of theta (exactly quadratic where the coefficients are
@@ -373,31 +380,56 @@ class _MassHypothesis(Hypothesis):
         return float(np.median(taus)) if taus else 1.0
 
     def held_out(self, ctx, theta) -> tuple[dict[str, float], dict]:
-        """RMS of the evaluation maneuvers' coefficients minus the fixed-design fits of the fit maneuvers,
-        over the held-out samples that fall in fitted subspaces (this layer's held-out fit), and the first
-        evaluation maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
+        """Equation error of the evaluation maneuvers (:func:`equation_error`) with the augmentation ``theta``."""
         eval_names = [m.name for m in ctx.eval_maneuvers]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
-        hs_fit = self.histories(ctx, theta, fit_names)
-        hs_eval = self.histories(ctx, theta, eval_names)
-        grid = SubspaceGrid.from_config(ctx.aircraft.subspaces)
-        held = partition(hs_eval, grid)
-        out, series = {}, {}
-        for coef in self.affects:
-            res, first = [], []
-            for sid, (terms, b, _) in self._fixed_fits(ctx, hs_fit, coef).items():
-                if sid in held:
-                    ss = held[sid]
-                    e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
-                    res.append(e)
-                    sel = np.asarray(ss.maneuver) == eval_names[0]
-                    first.append(np.column_stack([np.asarray(ss.data["t"])[sel], e[sel]]))
-            out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
-            if first:
-                te = np.concatenate(first)
-                te = te[np.argsort(te[:, 0])]
-                series[coef] = (eval_names[0], te[:, 0], te[:, 1])
-        return out, series
+        return equation_error(ctx.aircraft, self.histories(ctx, theta, fit_names),
+                              self.histories(ctx, theta, eval_names), self.affects)
+
+
+def fixed_fits(aircraft, histories, coef) -> dict:
+    """Per subspace a weighted least-squares fit of ``coef`` on a fixed design (forced terms, the whole
+    symmetric-airframe pool, the controls): {subspace: (terms, parameters, samples)}; subspaces too small
+    or ill-conditioned for it are left out."""
+    parts = partition(histories, SubspaceGrid.from_config(aircraft.subspaces))
+    names = ("alpha", "beta") + _SYMMETRIC[coef] + tuple(aircraft.controls)
+    fits = {}
+    for sid, ss in parts.items():
+        d = ss.data
+        terms = [Term.build(n, d) for n in names if all(f in d for f in n.split("*"))]
+        X = design(terms, d)
+        # well determined fits only (10 samples per parameter, the regression's condition limit): the held-out
+        # comparison must not hinge on a barely determined subspace's extrapolation
+        if ss.n < 10 * X.shape[1] or np.linalg.cond(X / np.maximum(np.linalg.norm(X, axis=0), 1e-300)) > 1e4:
+            continue
+        w = 1.0 / np.asarray(d[f"sigma_{coef}"])
+        b = np.linalg.lstsq(X * w[:, None], np.asarray(d[coef]) * w, rcond=None)[0]
+        fits[sid] = (terms, b, ss)
+    return fits
+
+
+def equation_error(aircraft, fit_histories, eval_histories, coefficients) -> tuple[dict[str, float], dict]:
+    """RMS of the evaluation histories' coefficients minus the :func:`fixed_fits` of the fit histories, over
+    the evaluation samples that fall in fitted subspaces, per coefficient; and the first evaluation
+    maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
+    held = partition(eval_histories, SubspaceGrid.from_config(aircraft.subspaces))
+    first_name = eval_histories[0].maneuver if eval_histories else ""
+    out, series = {}, {}
+    for coef in coefficients:
+        res, first = [], []
+        for sid, (terms, b, _) in fixed_fits(aircraft, fit_histories, coef).items():
+            if sid in held:
+                ss = held[sid]
+                e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
+                res.append(e)
+                sel = np.asarray(ss.maneuver) == first_name
+                first.append(np.column_stack([np.asarray(ss.data["t"])[sel], e[sel]]))
+        out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
+        if first:
+            te = np.concatenate(first)
+            te = te[np.argsort(te[:, 0])]
+            series[coef] = (first_name, te[:, 0], te[:, 1])
+    return out, series
 
 
 class EngineGyro(_MassHypothesis):
