@@ -1,0 +1,67 @@
+"""The statistics that locate a mismatch, against analytic answers and scipy."""
+from types import SimpleNamespace
+
+import numpy as np
+from scipy import stats
+
+from ebm.diagnosis import pooled_improvement
+from ebm.discrepancy import effective_factor, innovation_windows
+from ebm.hypotheses import advance, filter_nll
+
+
+def test_effective_factor_of_an_ar1_process_is_its_integrated_autocorrelation():
+    """AR(1) with phi = 0.5: 1 + 2 sum phi^k = (1 + phi) / (1 - phi) = 3 (lags 1-10: 2.998)."""
+    rng = np.random.default_rng(0)
+    e = rng.normal(size=200_000)
+    z = np.empty_like(e)
+    z[0] = e[0]
+    for k in range(1, e.size):
+        z[k] = 0.5 * z[k - 1] + e[k]
+    assert abs(effective_factor(z, lags=10) - 2.998) < 0.05
+    assert abs(effective_factor(rng.normal(size=100_000)) - 1.0) < 0.05
+
+
+def test_innovation_windows_find_a_segment_of_tripled_variance_and_nothing_in_white_noise():
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 30, 0.05)
+    z = rng.normal(size=t.size)
+    assert innovation_windows(t, z, significance=1e-3) == []
+    z[(t >= 12) & (t < 15)] *= 3.0
+    w = innovation_windows(t, z, significance=1e-3)
+    assert len(w) == 1 and 11.0 <= w[0][0] <= 13.0 and 14.0 <= w[0][1] <= 16.0
+
+
+def test_filter_nll_equals_the_gaussian_log_likelihood_of_scipy():
+    """-sum log N(nu; 0, D) = filter_nll + n_used/2 log(2 pi), with channels missing at some samples."""
+    rng = np.random.default_rng(2)
+    N, m = 40, 3
+    A = rng.normal(size=(N, m, m))
+    D = A @ np.swapaxes(A, 1, 2) + 0.5 * np.eye(m)
+    nu = rng.normal(size=(N, m))
+    used = rng.random((N, m)) > 0.2
+    fr = SimpleNamespace(t=np.arange(N) * 0.05, D=D, innovation=nu, used=used)
+    ref = 0.0
+    for k in range(N):
+        u = used[k]
+        if u.any():
+            ref -= stats.multivariate_normal(np.zeros(u.sum()), D[k][np.ix_(u, u)]).logpdf(nu[k][u])
+    assert abs(filter_nll(fr) + 0.5 * used.sum() * np.log(2 * np.pi) - ref) < 1e-9
+
+
+def test_advance_is_an_exact_fractional_delay_that_keeps_the_noise_variance():
+    t = np.arange(0.0, 28.0, 0.05)
+    x = np.sin(2 * np.pi * 0.7 * t) + 0.3 * t
+    want = np.sin(2 * np.pi * 0.7 * (t + 0.037)) + 0.3 * (t + 0.037)
+    assert np.max(np.abs(advance(t, x, 0.037) - want)[20:-20]) < 1e-3
+    n = np.random.default_rng(3).normal(size=t.size)
+    assert abs(np.var(advance(t, n, 0.012)) / np.var(n) - 1.0) < 0.01  # interpolation would give 0.63
+    gap = x.copy()
+    gap[100:105] = np.nan
+    out = advance(t, gap, 0.02)
+    assert np.isnan(out[100:105]).all() and np.isfinite(out[:100]).all()
+
+
+def test_pooled_improvement():
+    assert pooled_improvement({"a": 2.0, "b": 1.0}, {"a": 1.0, "b": 1.0}) == 1 - np.sqrt(2 / 5)
+    assert pooled_improvement({"a": 1.0}, {"a": 1.0}) == 0.0
+    assert pooled_improvement({"a": 1.0}, {"a": 2.0}) < 0
