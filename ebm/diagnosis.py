@@ -133,19 +133,24 @@ def pooled_improvement(before: dict, after: dict) -> float:
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
     """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts."""
     located = tuple(locate(result, config.locate))
-    by_name = {sh.name: sh for sh in result.smoothed}
+    # the maneuvers whose filter diverged are left out of the model, but they are often where an effect
+    # shows most: the estimation-layer hypotheses use them too
+    everything = list(result.smoothed) + list(result.diverged)
+    by_name = {sh.name: sh for sh in everything}
     modeled = [sh for sh in result.smoothed if sh.name not in result.holdout]
-    held = [sh for sh in result.smoothed if sh.name in result.holdout]
     findings = []
     for name in config.hypotheses:
         H = LIBRARY[name]()
         if progress:
             progress(name)
         if H.layer == "estimation":
-            ranked = sorted(modeled, key=lambda sh: -_score(sh, H.affects))
+            pool = [sh for sh in everything if sh.name not in result.holdout]
+            held = [sh for sh in everything if sh.name in result.holdout]
+            ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
             fit_set = ranked[:config.max_fit_maneuvers]
             rest = ranked[config.max_fit_maneuvers:]
         else:
+            held = [sh for sh in result.smoothed if sh.name in result.holdout]
             fit_set, rest = modeled, []
         eval_set = (held or rest)[:config.max_eval_maneuvers]
         if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
@@ -181,7 +186,7 @@ def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
 
     config = config or RegressionConfig()
     out = {}
-    maneuvers = [sh.maneuver for sh in result.smoothed]
+    maneuvers = [sh.maneuver for sh in list(result.smoothed) + list(result.diverged)]
     for f in diagnosis.claimed:
         if progress:
             progress(f.effect)

@@ -123,7 +123,7 @@ class LocateConfig:
 def locate(result, config: LocateConfig = LocateConfig()) -> list[Evidence]:
     """All located mismatches of a :class:`~ebm.pipeline.RunResult`, the least likely first."""
     found: list[Evidence] = []
-    for sh in result.smoothed:
+    for sh in list(result.smoothed) + list(result.diverged):
         for ch, z in normalised_innovations(sh).items():
             ok = np.isfinite(z)
             n = int(ok.sum())

@@ -200,7 +200,7 @@ def test_run_then_evaluate(simulated, tmp_path, capsys):
     """`ebm run` on two logs writes the results folder; `ebm evaluate` reads its model.json with units in brackets."""
     out, _ = simulated
     res = tmp_path / "res"
-    code = main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures"])
+    code = main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures", "--no-diagnose"])
     text = capsys.readouterr().out
     assert code == 0, text
     for name in ("model.json", "coefficients.json", "validation.json"):
@@ -230,7 +230,8 @@ def test_run_regression_thresholds_reach_the_fits(simulated, tmp_path, capsys):
     for f_enter, f_remove in ((20.0, 15.0), (4.0, 3.0)):
         res = tmp_path / f"res{f_enter:g}"
         assert main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures",
-                     "--quiet", "--f-enter", str(f_enter), "--f-remove", str(f_remove), "--max-lack-of-fit", "3"]) == 0
+                     "--quiet", "--f-enter", str(f_enter), "--f-remove", str(f_remove), "--max-lack-of-fit", "3",
+                     "--no-diagnose"]) == 0
         model = json.loads((res / "model.json").read_text())
         assert model["regression"]["f_enter"] == f_enter and model["regression"]["max_lack_of_fit"] == 3.0
         fitted = [f for f in model["fits"] if f["status"] == "fitted"]
@@ -248,7 +249,7 @@ def test_run_refuses_an_unknown_holdout(simulated, tmp_path, capsys):
     """--holdout naming no maneuver is a one-line error listing the maneuvers."""
     out, _ = simulated
     code = main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(tmp_path / "r"),
-                 "--holdout", "nope", "--quiet"])
+                 "--holdout", "nope", "--quiet", "--no-diagnose"])
     err = capsys.readouterr().err
     assert code == 1 and "nope" in err and "01-elevator-pumping" in err
 
@@ -264,3 +265,36 @@ def test_demo_leaves_the_whole_results_folder(tmp_path, capsys):
     assert len(list((out / "results" / "figures").glob("*.png"))) == 11
     assert len(list((out / "results" / "smoothed").glob("*.csv"))) == 16
     assert "identified vs true derivatives" in text
+
+
+def test_run_keeps_its_inputs_and_diagnose_finds_a_concealed_vane_lag(tmp_path, capsys):
+    """`ebm run` keeps the logs byte for byte in inputs/; `ebm diagnose` repeats the run from them, claims the
+    vane lag injected into the simulation (tau within 25 %) and writes diagnosis.json, its figure and the
+    augmented model; a second diagnose needs --force."""
+    import json
+
+    from ebm.io import load_model
+
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--maneuvers", "5", "--seed", "3", "--effect", "vane-lag:tau=0.08", "--out", str(sim),
+                 "--quiet"]) == 0
+    res = tmp_path / "res"
+    # the lag makes the lateral maneuvers' vane innovations fail the health check: those are left out of the
+    # model (exit status 1), and the diagnosis still uses them
+    assert main(["run", "--aircraft", str(sim / "aircraft.json"), str(sim / "logs"), "--out", str(res),
+                 "--holdout", "05-stall-1", "--no-figures", "--no-diagnose", "--quiet"]) in (0, 1)
+    for log in (sim / "logs").glob("*.csv"):
+        assert (res / "inputs" / "logs" / log.name).read_bytes() == log.read_bytes()
+    capsys.readouterr()
+    assert main(["diagnose", str(res), "--hypotheses", "vane-lag", "engine-gyro"]) == 0
+    out = capsys.readouterr().out
+    d = json.loads((res / "diagnosis.json").read_text())
+    assert d["claimed"] == ["vane-lag"], out
+    top = d["findings"][0]
+    assert top["effect"] == "vane-lag" and top["rank"] == 1 and top["held_out_maneuvers"] == ["05-stall-1"]
+    assert abs(top["parameters"]["tau"]["value"] - 0.08) < 0.02 and top["improvement"] >= 0.3
+    assert (res / "figures" / "diagnosis-vane-lag.png").exists()
+    assert load_model(res / top["augmented_model"]).fits
+    assert "vane-lag" in out and "CLAIMED" in out
+    assert main(["diagnose", str(res)]) == 1
+    assert "--force" in capsys.readouterr().err
