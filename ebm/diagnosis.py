@@ -59,6 +59,7 @@ class Finding:
     fit: HypothesisFit
     before: dict
     after: dict
+    noise: dict
     improvement: float
     claimed: bool
     fit_maneuvers: tuple[str, ...]
@@ -75,7 +76,8 @@ class Finding:
             "likelihood_ratio": self.fit.lr, "p_value": self.fit.p_value, "dof": len(self.fit.names),
             "autocorrelation_factor": self.fit.tau, "evaluations": self.fit.evaluations,
             "fit_maneuvers": list(self.fit_maneuvers), "held_out_maneuvers": list(self.eval_maneuvers),
-            "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch)} for ch in self.before},
+            "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch), "noise": self.noise.get(ch)}
+                             for ch in self.before},
             "improvement": self.improvement, "evidence": [e.to_dict() for e in self.evidence],
         }
 
@@ -115,19 +117,28 @@ def _score(sh, affects) -> float:
     return float(np.mean(vals)) if vals else 0.0
 
 
-def pooled_improvement(before: dict, after: dict) -> float:
-    """How much lower the held-out error of the affected channels is: ``1 - sqrt(sum a_c^2 / sum b_c^2)`` with
-    each channel's before and after errors divided by the smaller of the two (about its noise floor), so
-    every channel weighs alike and a channel the effect does not touch counts as 1 either way."""
+def pooled_improvement(before: dict, after: dict, noise: dict) -> float:
+    """How much of the held-out mismatch beyond the noise the augmentation removes, over the affected channels.
+
+    Per channel the excess ``e = sqrt(max(rms^2 - sigma^2, 0))`` over the noise ``sigma`` the model assumes,
+    in units of sigma; then ``1 - sqrt(sum e_after^2 / sum e_before^2)``.  1: the channels are down to their
+    noise; 0: no change; negative: worse.  When the channels were at their noise already (pooled excess
+    below a tenth of a sigma) there was nothing to remove: 0, or the (negative) damage done.
+    """
     num = den = 0.0
+    count = 0
     for c, b in before.items():
-        a = after.get(c)
-        if a is None or not (np.isfinite(a) and np.isfinite(b)) or min(a, b) <= 0:
+        a, s = after.get(c), noise.get(c)
+        if a is None or s is None or not (np.isfinite(a) and np.isfinite(b) and np.isfinite(s)) or s <= 0:
             continue
-        floor = min(a, b)
-        num += (a / floor) ** 2
-        den += (b / floor) ** 2
-    return float(1.0 - np.sqrt(num / den)) if den > 0 else 0.0
+        den += max((b / s) ** 2 - 1.0, 0.0)
+        num += max((a / s) ** 2 - 1.0, 0.0)
+        count += 1
+    if count == 0:
+        return 0.0
+    if den < count * 0.01:
+        return float(-np.sqrt(max(num - den, 0.0) / count))
+    return float(1.0 - np.sqrt(num / den))
 
 
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
@@ -158,14 +169,14 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
                       by_name, [sh.maneuver for sh in modeled])
         fit = H.fit(ctx)
-        before, series_before = H.held_out(ctx, np.zeros(len(H.params)))
-        after, series_after = H.held_out(ctx, fit.values)
-        series = {ch: (m, t, y, series_after[ch][1], series_after[ch][2])
-                  for ch, (m, t, y) in series_before.items() if ch in series_after}
-        improvement = pooled_improvement(before, after)
+        b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
+        before, after, noise = b.rms, a.rms, b.noise
+        series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
+                  if ch in a.series}
+        improvement = pooled_improvement(before, after, noise)
         claimed = fit.p_value < config.significance and improvement >= config.min_improvement
         evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
-        findings.append(Finding(H.name, H.layer, H.description, fit, before, after, improvement, claimed,
+        findings.append(Finding(H.name, H.layer, H.description, fit, before, after, noise, improvement, claimed,
                                 tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence,
                                 series=series))
     findings.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))

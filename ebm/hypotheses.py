@@ -81,6 +81,17 @@ class HypothesisFit:
                 for n, u, v, s in zip(self.names, self.units, self.values, self.se)}
 
 
+@dataclass(frozen=True)
+class HeldOut:
+    """A held-out fit: RMS per channel or coefficient [SI], the noise the model assumes for it (sensor sigma,
+    or the smoother's sigma of the coefficient), and the first maneuver's residual histories
+    ``{channel: (maneuver, t, residual)}``."""
+
+    rms: dict
+    noise: dict
+    series: dict = field(default_factory=dict, compare=False, repr=False)
+
+
 class Hypothesis:
     """Base class: ``name`` (the effect it explains), ``layer``, ``params`` (name, unit, step, lower, upper)."""
 
@@ -225,7 +236,7 @@ class _FilterHypothesis(Hypothesis):
             taus += [effective_factor(z[c]) for c in self.affects if c in z] or [effective_factor(v) for v in z.values()]
         return float(np.mean(taus)) if taus else 1.0
 
-    def held_out(self, ctx, theta) -> tuple[dict[str, float], dict]:
+    def held_out(self, ctx, theta) -> "HeldOut":
         """RMS [SI] per affected channel of the *smoothed* residuals ``z - h(x_smoothed)`` over the evaluation
         maneuvers with the augmentation ``theta`` (this layer's held-out fit), and the first maneuver's
         residual histories ``{channel: (maneuver, t, residual)}``.
@@ -237,7 +248,7 @@ class _FilterHypothesis(Hypothesis):
             return self._held_out_equation_error(ctx, theta)
         ac, mans = self.apply(ctx.aircraft, list(ctx.eval_maneuvers), theta)
         sums: dict[str, list] = {}
-        series = {}
+        noise, series = {}, {}
         for m in mans:
             sh = estimate(m, ac, tuning_for(ac))
             mm = measurement_model(ac, sh.channels, sh.layout)
@@ -247,7 +258,9 @@ class _FilterHypothesis(Hypothesis):
                     v = np.asarray(m[ch], dtype=float) - yhat[:, j]
                     sums.setdefault(ch, []).append(v[np.isfinite(v)])
                     series.setdefault(ch, (m.name, sh.t, v))
-        return {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}, series
+                    noise[ch] = float(mm.sigma[j])
+        rms = {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}
+        return HeldOut(rms, noise, series)
 
 
     def _held_out_equation_error(self, ctx, theta):
@@ -379,7 +392,7 @@ class _MassHypothesis(Hypothesis):
                     taus.append(effective_factor((np.asarray(d[coef]) - design(terms, d) @ b) / d[f"sigma_{coef}"]))
         return float(np.median(taus)) if taus else 1.0
 
-    def held_out(self, ctx, theta) -> tuple[dict[str, float], dict]:
+    def held_out(self, ctx, theta) -> "HeldOut":
         """Equation error of the evaluation maneuvers (:func:`equation_error`) with the augmentation ``theta``."""
         eval_names = [m.name for m in ctx.eval_maneuvers]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
@@ -408,28 +421,30 @@ def fixed_fits(aircraft, histories, coef) -> dict:
     return fits
 
 
-def equation_error(aircraft, fit_histories, eval_histories, coefficients) -> tuple[dict[str, float], dict]:
+def equation_error(aircraft, fit_histories, eval_histories, coefficients) -> "HeldOut":
     """RMS of the evaluation histories' coefficients minus the :func:`fixed_fits` of the fit histories, over
     the evaluation samples that fall in fitted subspaces, per coefficient; and the first evaluation
     maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
     held = partition(eval_histories, SubspaceGrid.from_config(aircraft.subspaces))
     first_name = eval_histories[0].maneuver if eval_histories else ""
-    out, series = {}, {}
+    out, noise, series = {}, {}, {}
     for coef in coefficients:
-        res, first = [], []
+        res, sig, first = [], [], []
         for sid, (terms, b, _) in fixed_fits(aircraft, fit_histories, coef).items():
             if sid in held:
                 ss = held[sid]
                 e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
                 res.append(e)
+                sig.append(np.asarray(ss.data[f"sigma_{coef}"]))
                 sel = np.asarray(ss.maneuver) == first_name
                 first.append(np.column_stack([np.asarray(ss.data["t"])[sel], e[sel]]))
         out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
+        noise[coef] = float(np.sqrt(np.mean(np.concatenate(sig) ** 2))) if sig else float("nan")
         if first:
             te = np.concatenate(first)
             te = te[np.argsort(te[:, 0])]
             series[coef] = (first_name, te[:, 0], te[:, 1])
-    return out, series
+    return HeldOut(out, noise, series)
 
 
 class EngineGyro(_MassHypothesis):

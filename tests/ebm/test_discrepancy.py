@@ -61,7 +61,12 @@ def test_advance_is_an_exact_fractional_delay_that_keeps_the_noise_variance():
     assert np.isnan(out[100:105]).all() and np.isfinite(out[:100]).all()
 
 
-def test_pooled_improvement():
-    assert pooled_improvement({"a": 2.0, "b": 1.0}, {"a": 1.0, "b": 1.0}) == 1 - np.sqrt(2 / 5)
-    assert pooled_improvement({"a": 1.0}, {"a": 1.0}) == 0.0
-    assert pooled_improvement({"a": 1.0}, {"a": 2.0}) < 0
+def test_pooled_improvement_counts_the_mismatch_beyond_the_noise():
+    sig = {"a": 1.0, "b": 1.0}
+    # a: excess sqrt(4 - 1) -> 0, b at its noise both times: everything beyond the noise removed
+    assert pooled_improvement({"a": 2.0, "b": 1.0}, {"a": 1.0, "b": 1.0}, sig) == 1.0
+    # excess^2 3 -> 0.69 (1.3^2 - 1): 1 - sqrt(0.69 / 3)
+    assert abs(pooled_improvement({"a": 2.0}, {"a": 1.3}, sig) - (1 - np.sqrt(0.69 / 3))) < 1e-12
+    assert pooled_improvement({"a": 1.0}, {"a": 0.9}, sig) == 0.0  # nothing beyond the noise to remove
+    assert pooled_improvement({"a": 1.0}, {"a": 2.0}, sig) < 0
+    assert pooled_improvement({"a": 2.0}, {"a": 3.0}, sig) < 0

@@ -49,9 +49,9 @@ def test_vane_lag_is_recovered_and_absent_where_there_is_none(clean):
         tau = fit.parameters()["tau"]["value"]
         if truth:
             assert abs(tau - truth) < 0.25 * truth and fit.p_value < 1e-6, fit
-            before, _ = H.held_out(ctx, np.zeros(1))
-            after, _ = H.held_out(ctx, fit.values)
-            assert all(after[c] < 0.8 * before[c] for c in before), (before, after)
+            before, after = H.held_out(ctx, np.zeros(1)), H.held_out(ctx, fit.values)
+            assert all(after.rms[c] < 0.8 * before.rms[c] for c in before.rms), (before, after)
+            assert all(after.rms[c] < 1.1 * before.noise[c] for c in before.rms)  # down to the sensor noise
         else:
             assert tau < 0.01 and fit.p_value > 1e-3, fit
 
