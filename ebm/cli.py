@@ -56,7 +56,10 @@ Writes the results folder
   OUT/coefficients.json           per subspace: bounds, samples, terms, values, standard errors,
                                   partial F, R^2, s^2, regressor means
   OUT/validation.json             per maneuver and channel: RMS, Theil U, R^2
-  OUT/figures/*.png               the paper's figures 1-10
+  OUT/figures/*.png               the paper's figures 1-10 (and the diagnosis')
+  OUT/inputs/, OUT/run.json       the logs (bytes unchanged), the aircraft file and the settings
+  OUT/diagnosis.json              the diagnosis of missing physics (see 'ebm diagnose';
+                                  --no-diagnose skips it), augmented/<effect>/ per claimed effect
 """
 
 _DIAGNOSE_DESCRIPTION = """\
@@ -95,8 +98,10 @@ _DEMO_DESCRIPTION = """\
 Simulate the default Schweizer 2-32 campaign (the paper's 15 maneuvers and an
 all-attitude loop, see 'ebm simulate') into OUT/campaign, then run the whole
 method on its logs into OUT/results (see 'ebm run'), holding out one stall
-for validation.  Prints the Table-1 sample counts, a short comparison of
-identified and true derivatives, and where the results are.
+for validation, and diagnoses it (see 'ebm diagnose'; the default campaign
+hides no effect, so none should be claimed).  Prints the Table-1 sample
+counts, a short comparison of identified and true derivatives, and where the
+results are.
 """
 
 _ESTIMATE_DESCRIPTION = """\
@@ -591,6 +596,7 @@ def _demo(args) -> int:
     holdout = [m.name for m in campaign.maneuvers if m.program.kind == "stall"][:1]
     print(f"running estimation, modeling and validation into {out / 'results'} (held out: {', '.join(holdout)})")
     result, _ = _run_and_report(logs, campaign.aircraft, out / "results", holdout, True, print)
+    _diagnose_and_report(result, out / "results", True, print, RegressionConfig())
     aero = schweizer_2_32_aero()
     print("\nidentified vs true derivatives at subspace centres (|beta| 0-2 deg):")
     print(f"  {'subspace':8s} {'alpha':>6s} {'Cm_q':>15s} {'Cm_de':>15s} {'Cl_p':>15s}")
@@ -609,7 +615,10 @@ def _demo(args) -> int:
             row.append(f"{t.value:7.2f}/{truth(a):6.2f}" if t is not None else f"{'-':>7s}/{truth(a):6.2f}")
         print(" ".join(row))
     print(f"\nlogs and truth: {out / 'campaign'}; results: {out / 'results'} "
-          "(model.json, coefficients.json, validation.json, figures/)")
+          "(model.json, coefficients.json, validation.json, diagnosis.json, figures/)")
+    print("the default campaign hides no effect; to see the diagnosis find one:\n"
+          "  ebm simulate --effect vane-lag --out sim && ebm run --aircraft sim/aircraft.json sim/logs "
+          "--holdout 05-stall-1 --out res")
     return 0
 
 

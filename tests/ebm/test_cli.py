@@ -260,18 +260,22 @@ def test_demo_leaves_the_whole_results_folder(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    for p in ("campaign/aircraft.json", "results/model.json", "results/coefficients.json", "results/validation.json"):
+    for p in ("campaign/aircraft.json", "results/model.json", "results/coefficients.json", "results/validation.json",
+              "results/diagnosis.json", "results/run.json", "results/inputs/aircraft.json"):
         assert (out / p).exists(), p
-    assert len(list((out / "results" / "figures").glob("*.png"))) == 11
+    assert len(list((out / "results" / "figures").glob("fig*.png"))) == 11
     assert len(list((out / "results" / "smoothed").glob("*.csv"))) == 16
+    assert len(list((out / "results" / "inputs" / "logs").glob("*.csv"))) == 16
     assert "identified vs true derivatives" in text
+    # the default campaign hides no effect: nothing may be claimed
+    assert json.loads((out / "results" / "diagnosis.json").read_text())["claimed"] == []
 
 
 def test_run_keeps_its_inputs_and_diagnose_finds_a_concealed_vane_lag(tmp_path, capsys):
     """`ebm run` keeps the logs byte for byte in inputs/; `ebm diagnose` repeats the run from them, claims the
     vane lag injected into the simulation (tau within 25 %) and writes diagnosis.json, its figure and the
     augmented model; a second diagnose needs --force."""
-    import json
+
 
     from ebm.io import load_model
 

@@ -1,0 +1,95 @@
+"""The diagnosis matrix: for each concealed effect (and none) and seed, simulate the default campaign with the
+effect, run EBM with the paper-like stall held out, diagnose, and record whether the top-ranked finding names
+the effect, its rank, the parameter error against the truth and the held-out improvement.
+
+    .venv/bin/python benchmarks/diagnosis_matrix.py [--seeds 0 1 2] [--effects vane-lag ...] [--out FILE.md]
+
+Writes a markdown table (default benchmarks/diagnosis_matrix.md) and prints it.  About 2 minutes per cell on
+a 2-core machine.  Effects the library has no hypothesis for yet are run too and reported as such.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ebm.diagnosis import diagnose  # noqa: E402
+from ebm.flighttest import simulate_campaign  # noqa: E402
+from ebm.flighttest.effects import EFFECTS, make_effect  # noqa: E402
+from ebm.hypotheses import LIBRARY  # noqa: E402
+from ebm.pipeline import run  # noqa: E402
+
+
+def parameter_error(effect, finding) -> float:
+    """Relative error of the fitted parameters against the injected ones (vector norm for a vector)."""
+    truth = {k: v for k, v in effect.params.items()}
+    fitted = {k: v["value"] for k, v in finding.fit.parameters().items()}
+    keys = [k for k in fitted if k in truth] or list(fitted)
+    t = np.array([truth.get(k, 0.0) for k in keys])
+    f = np.array([fitted[k] for k in keys])
+    if effect.name == "accel-lever-arm":  # the offset vector (dx, dy, dz)
+        t = np.array([truth["dx"], truth.get("dy", 0.0), truth["dz"]])
+        f = np.array([fitted["dx"], fitted["dy"], fitted["dz"]])
+    return float(np.linalg.norm(f - t) / max(np.linalg.norm(t), 1e-12))
+
+
+def cell(effect_name: str | None, seed: int) -> dict:
+    effects = [make_effect(effect_name)] if effect_name else []
+    c = simulate_campaign(seed=seed, effects=effects)
+    t0 = time.perf_counter()
+    result = run([m.log for m in c.maneuvers], c.aircraft, holdout=["05-stall-1"])
+    d = diagnose(result)
+    seconds = time.perf_counter() - t0
+    claimed = [f.effect for f in d.claimed]
+    row = {"effect": effect_name or "none", "seed": seed, "claimed": claimed, "seconds": seconds}
+    if effect_name:
+        f = next((f for f in d.findings if f.effect == effect_name), None)
+        row["in_library"] = f is not None
+        if f is not None:
+            row.update(found=bool(d.findings[0].effect == effect_name and d.findings[0].claimed), rank=f.rank,
+                       error=parameter_error(effects[0], f), improvement=f.improvement)
+    return row
+
+
+def table(rows) -> str:
+    out = ["| effect | seed | top finding names it | rank | parameter error | held-out improvement | claimed | s |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["effect"] == "none":
+            out.append(f"| none | {r['seed']} | - | - | - | - | {', '.join(r['claimed']) or 'nothing'} | {r['seconds']:.0f} |")
+        elif not r.get("in_library"):
+            out.append(f"| {r['effect']} | {r['seed']} | no hypothesis yet | - | - | - | "
+                       f"{', '.join(r['claimed']) or 'nothing'} | {r['seconds']:.0f} |")
+        else:
+            out.append(f"| {r['effect']} | {r['seed']} | {'yes' if r['found'] else 'NO'} | {r['rank']} | "
+                       f"{100 * r['error']:.0f} % | {100 * r['improvement']:.0f} % | "
+                       f"{', '.join(r['claimed']) or 'nothing'} | {r['seconds']:.0f} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--effects", nargs="+", default=[*LIBRARY, "none"],
+                    help=f"effects to inject (known: {', '.join(EFFECTS)}; 'none' for the null case)")
+    ap.add_argument("--out", default=str(Path(__file__).with_name("diagnosis_matrix.md")))
+    args = ap.parse_args(argv)
+    rows = []
+    for name in args.effects:
+        for seed in args.seeds:
+            rows.append(cell(None if name == "none" else name, seed))
+            print(table(rows[-1:]).splitlines()[-1], flush=True)
+    text = (f"# Diagnosis matrix\n\nDefault Schweizer 2-32 campaign (16 maneuvers), 05-stall-1 held out, effects at "
+            f"their default strength; seeds {', '.join(map(str, args.seeds))}.\n\n" + table(rows) + "\n")
+    Path(args.out).write_text(text)
+    print("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
