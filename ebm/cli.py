@@ -300,8 +300,9 @@ def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypothes
     for f in d.findings:
         pars = ", ".join(f"{k} = {v['value']:.4g} +- {v['se']:.2g} {v['unit']}" for k, v in f.fit.parameters().items())
         verdict = "CLAIMED" if f.claimed else "not claimed"
-        say(f"  {f.rank}. {f.effect:16s} {verdict:12s} {pars}; LR {f.fit.lr:.1f} (p {f.fit.p_value:.2g}), "
-            f"held-out {f.layer} error {-100 * f.improvement:+.0f} %")
+        detail = f" ({f.fit.message})" if f.fit.message else ""
+        say(f"  {f.rank}. {f.effect:16s} {verdict:12s} {pars or 'nothing to fit'}{detail}; LR {f.fit.lr:.1f} "
+            f"(p {f.fit.p_value:.2g}), held-out {f.layer} error {-100 * f.improvement:+.0f} %")
     if not d.claimed:
         say("  no effect claimed" + (f"; {len(d.unexplained)} mismatches stay unexplained (diagnosis.json)"
                                      if d.unexplained else ""))

@@ -69,13 +69,17 @@ class CoefficientHistory:
         return len(self.data["t"])
 
 
-def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None = None) -> CoefficientHistory:
+def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None = None,
+                        inputs: tuple[str, ...] = ()) -> CoefficientHistory:
     """The :class:`CoefficientHistory` of a smoothed history ``sh`` (:class:`ebm.estimation.SmoothedHistory`).
 
     ``aircraft`` is the one the filter ran with.  ``mass_properties``, when given, is an aircraft that
     differs from it in mass properties only (inertia, engine angular momentum, moment reference): the
     moments are then recomputed from the smoothed rates and angular accelerations (which do not depend
     on the inertia the filter assumed) with its Eq. (2), without filtering again.
+
+    ``inputs`` are further log channels (not controls: a thrust or flap channel, in its logged unit) that
+    become regressors beside the controls.
     """
     S = sh.layout
     x = sh.x
@@ -111,7 +115,7 @@ def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None
         data[name] = C[:, k]
         data[f"sigma_{name}"] = sigma_C[:, k]
     data["CL"], data["CD"], data["CC"] = body_to_wind(C[:, 0], C[:, 1], C[:, 2], alpha, beta)
-    controls = tuple(c for c in aircraft.controls if c in sh.maneuver)
+    controls = tuple(c for c in tuple(aircraft.controls) + tuple(inputs) if c in sh.maneuver)
     for c in controls:
         data[c] = np.asarray(sh.maneuver[c], dtype=float)
     return CoefficientHistory(maneuver=sh.name, data=FrozenMap(data), controls=controls)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
-from .hypotheses import LIBRARY, Context, HypothesisFit
+from .hypotheses import LIBRARY, Context, HypothesisFit, make_hypothesis
 from .maneuver import is_vane
 
 __all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
@@ -72,7 +72,7 @@ class Finding:
     def to_dict(self) -> dict:
         return {
             "effect": self.effect, "rank": self.rank, "claimed": self.claimed, "layer": self.layer,
-            "description": self.description, "parameters": self.fit.parameters(),
+            "description": self.description, "detail": self.fit.message, "parameters": self.fit.parameters(),
             "likelihood_ratio": self.fit.lr, "p_value": self.fit.p_value, "dof": len(self.fit.names),
             "autocorrelation_factor": self.fit.tau, "evaluations": self.fit.evaluations,
             "fit_maneuvers": list(self.fit_maneuvers), "held_out_maneuvers": list(self.eval_maneuvers),
@@ -169,10 +169,13 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
                       by_name, [sh.maneuver for sh in modeled])
         fit = H.fit(ctx)
-        b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
-        before, after, noise = b.rms, a.rms, b.noise
-        series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
-                  if ch in a.series}
+        if len(fit.names):
+            b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
+            before, after, noise = b.rms, a.rms, b.noise
+            series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
+                      if ch in a.series}
+        else:  # nothing to fit (the logs carry no channel it could follow, say)
+            before, after, noise, series = {}, {}, {}, {}
         improvement = pooled_improvement(before, after, noise)
         claimed = fit.p_value < config.significance and improvement >= config.min_improvement
         evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
@@ -201,9 +204,9 @@ def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
     for f in diagnosis.claimed:
         if progress:
             progress(f.effect)
-        H = LIBRARY[f.effect]()
+        H = make_hypothesis(f.effect, f.fit)
         aircraft, mans = H.apply(result.aircraft, maneuvers, f.fit.values)
-        out[f.effect] = run(mans, aircraft, result.holdout, config=config)
+        out[f.effect] = run(mans, aircraft, result.holdout, config=config, **H.run_options())
     return out
 
 

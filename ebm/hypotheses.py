@@ -39,13 +39,14 @@ from .aircraft import Aircraft
 from .coefficients import coefficient_history
 from .discrepancy import effective_factor
 from .estimation import EstimationError, estimate, tuning_for
+from .frozen import FrozenMap
 from .maneuver import Maneuver, is_vane
 from .measurements import h, measurement_model
 from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
 __all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro",
-           "advance"]
+           "UnloggedInput", "make_hypothesis", "advance"]
 
 
 def filter_nll(fr) -> float:
@@ -108,6 +109,10 @@ class Hypothesis:
     def apply(self, aircraft: Aircraft, maneuvers: list[Maneuver], theta) -> tuple[Aircraft, list[Maneuver]]:
         """The aircraft and logs with the augmentation ``theta`` (what the estimation runs on)."""
         return aircraft, maneuvers
+
+    def run_options(self) -> dict:
+        """Further arguments of :func:`ebm.pipeline.run` for the augmented run."""
+        return {}
 
     def criterion(self, ctx: "Context", theta) -> float:
         raise NotImplementedError
@@ -462,5 +467,90 @@ class EngineGyro(_MassHypothesis):
         return aircraft.replace(engine_angular_momentum=tuple(H.tolist()))
 
 
+class UnloggedInput(_MassHypothesis):
+    """A force or moment that follows a log channel the model does not use (thrust, a flap, a spoiler).
+
+    For each extra numeric channel ``u`` of the logs (neither a measurement nor a control) the body-axis
+    force and pitching moment ``(X, Z, M) = (kX, kZ, kM) u`` are taken out of the coefficients
+    (``CX - kX u / (qbar S)``, ``CZ - kZ u / (qbar S)``, ``Cm - kM u / (qbar S c)``); the channel with
+    the best likelihood is the finding.  ``kX, kZ`` [N per unit of u], ``kM`` [N m per unit]: a thrust
+    logged in newtons along x_b has kX = 1.  The augmented run uses the channel as a regressor beside the
+    controls.
+    """
+
+    name = "unlogged-input"
+    description = "a force or moment following a log channel the model does not use"
+    affects = ("CX", "CZ", "Cm")
+
+    def __init__(self, channel: str | None = None, unit: str = ""):
+        self.channel, self.unit = channel, unit
+        self.params = (("kX", f"N/{unit or '-'}", 0.1, -1e6, 1e6), ("kZ", f"N/{unit or '-'}", 0.1, -1e6, 1e6),
+                       ("kM", f"N m/{unit or '-'}", 0.1, -1e6, 1e6))
+
+    @staticmethod
+    def candidates(maneuvers, aircraft) -> list[tuple[str, str]]:
+        """Extra numeric channels every maneuver carries and that vary: (name, unit)."""
+        from .maneuver import channel_quantity
+
+        if not maneuvers:
+            return []
+        names = [c for c in maneuvers[0].channels if channel_quantity(c, aircraft.controls) is None]
+        out = []
+        for c in names:
+            if all(c in m for m in maneuvers) and np.nanstd(np.concatenate([m[c] for m in maneuvers])) > 0:
+                out.append((c, maneuvers[0].units.get(c, "")))
+        return out
+
+    def mass_properties(self, aircraft, theta):
+        return aircraft
+
+    def histories(self, ctx, theta, names):
+        out = []
+        kX, kZ, kM = (float(v) for v in theta)
+        for n in names:
+            sh = ctx.smoothed.get(n)
+            if sh is None:
+                continue
+            h = coefficient_history(sh, ctx.aircraft)
+            u = np.asarray(sh.maneuver[self.channel], dtype=float)
+            qS = np.asarray(h["qbar"]) * ctx.aircraft.wing_area
+            data = dict(h.data)
+            data["CX"] = data["CX"] - kX * u / qS
+            data["CZ"] = data["CZ"] - kZ * u / qS
+            data["Cm"] = data["Cm"] - kM * u / (qS * ctx.aircraft.chord)
+            out.append(dataclasses.replace(h, data=FrozenMap(data)))
+        return out
+
+    def apply(self, aircraft, maneuvers, theta):
+        return aircraft, maneuvers
+
+    def run_options(self) -> dict:
+        return {"inputs": (self.channel,)}
+
+    def fit(self, ctx, start=None):
+        best = None
+        mans = [ctx.smoothed[m.name].maneuver for m in ctx.fit_maneuvers if m.name in ctx.smoothed]
+        for channel, unit in self.candidates(mans, ctx.aircraft):
+            trial = UnloggedInput(channel, unit)
+            f = Hypothesis.fit(trial, ctx, start)
+            f = dataclasses.replace(f, message=f"channel '{channel}' [{unit or '-'}]")
+            if best is None or f.lr > best[0].lr:
+                best = (f, trial)
+        if best is None:
+            return HypothesisFit(self.name, (), (), np.zeros(0), np.zeros(0), 0.0, 1.0, 1.0, 0,
+                                 "the logs carry no channel beyond the measurements and controls")
+        self.channel, self.unit, self.params = best[1].channel, best[1].unit, best[1].params
+        return best[0]
+
+
+def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
+    """The hypothesis called ``name``, set up as ``fit`` found it (the channel of an unlogged input)."""
+    H = LIBRARY[name]()
+    if isinstance(H, UnloggedInput) and fit is not None and fit.message.startswith("channel '"):
+        channel = fit.message.split("'")[1]
+        H = UnloggedInput(channel, fit.units[0].split("/", 1)[1] if fit.units else "")
+    return H
+
+
 #: The library, in the order hypotheses are tried.
-LIBRARY: dict[str, type[Hypothesis]] = {cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro)}
+LIBRARY: dict[str, type[Hypothesis]] = {cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro, UnloggedInput)}

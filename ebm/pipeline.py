@@ -52,10 +52,13 @@ class RunResult:
 
 
 def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str] = (), tuning: Tuning | None = None,
-        config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str], None] | None = None) -> RunResult:
+        config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str], None] | None = None,
+        inputs: Sequence[str] = ()) -> RunResult:
     """Estimation, modeling and validation of ``maneuvers`` (module docstring).
 
-    ``progress(stage, maneuver)`` is called as each stage of each maneuver starts.
+    ``progress(stage, maneuver)`` is called as each stage of each maneuver starts.  ``inputs`` are log
+    channels other than the controls (thrust, a flap) that the regression may use like controls; every
+    maneuver must carry them.
 
     Raises
     ------
@@ -63,6 +66,9 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
         A hold-out name that is not among the maneuvers, or no maneuver left to model.
     """
     names = [m.name for m in maneuvers]
+    lacking = [m.name for m in maneuvers if any(c not in m for c in inputs)]
+    if lacking:
+        raise RunError(f"inputs {', '.join(inputs)}: missing in {', '.join(lacking)}")
     unknown = [h for h in holdout if h not in names]
     if unknown:
         raise RunError(f"--holdout {', '.join(unknown)}: no such maneuver (maneuvers: {', '.join(names)})")
@@ -84,13 +90,13 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
     histories = []
     for sh in smoothed:
         say("coefficients", sh.name)
-        histories.append(coefficient_history(sh, aircraft))
+        histories.append(coefficient_history(sh, aircraft, inputs=tuple(inputs)))
     modeled = [h for h in histories if h.maneuver not in holdout]
     if not modeled:
         raise RunError("no maneuver left to model (all failed, diverged or were held out)")
     grid = SubspaceGrid.from_config(aircraft.subspaces)
     say("model", f"{len(modeled)} maneuvers")
-    model, parts = identify(modeled, grid, aircraft.controls, config, aircraft.name)
+    model, parts = identify(modeled, grid, tuple(aircraft.controls) + tuple(inputs), config, aircraft.name)
     counts = grid.count(np.concatenate([h["alpha"] for h in modeled]), np.concatenate([h["beta"] for h in modeled]))
     sims, vals = [], []
     for sh in smoothed:

@@ -236,9 +236,33 @@ class CgOffset(Effect):
         return aircraft.replace(sensors=sensors, aero_reference=shift(aircraft.aero_reference), inertia=inertia)
 
 
+class UnmodeledThrust(Effect):
+    """A propulsive force the aircraft file knows nothing of (a sustainer engine), logged as the extra channel
+    ``thrust [N]``: ``T(t) = T_max (1 + tanh(3 sin(2 pi t / period))) / 2`` along +x_b through the centre of
+    mass, the throttle switching between idle and full every half period.  The log records T with 1 %
+    of T_max noise."""
+
+    name = "thrust"
+    acts_on = "external force"
+    description = "an engine thrust the model does not use, logged in a channel it does not know"
+    defaults = {"T_max": 300.0, "period": 8.0}
+    units = {"T_max": "N", "period": "s"}
+
+    def thrust(self, t):
+        return self.params["T_max"] * 0.5 * (1.0 + np.tanh(3.0 * np.sin(2.0 * np.pi * np.asarray(t) / self.params["period"])))
+
+    def body_force_moment(self, ctx, states):
+        T = self.thrust(ctx.t) * np.ones_like(ctx.alpha)
+        zero = np.zeros_like(T)
+        return np.stack([T, zero, zero], axis=-1), np.stack([zero, zero, zero], axis=-1)
+
+    def extra_channels(self, t, truth, rng):
+        return {"thrust": (self.thrust(t) + rng.normal(0.0, 0.01 * self.params["T_max"], np.shape(t)), "N")}
+
+
 #: Effects by name.
 EFFECTS: dict[str, type[Effect]] = {
-    cls.name: cls for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset)
+    cls.name: cls for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset, UnmodeledThrust)
 }
 
 

@@ -68,3 +68,19 @@ def test_engine_angular_momentum_is_recovered_and_absent_where_there_is_none(cle
             assert abs(value - truth) < 0.25 * truth and fit.p_value < 1e-6, fit
         else:
             assert abs(value) < 100.0 and fit.p_value > 1e-3, fit
+
+
+def test_an_unmodeled_thrust_is_traced_to_its_log_channel(clean):
+    """A sustainer's thrust the aircraft file does not declare, logged as 'thrust [N]': the finding names the
+    channel and its body-x force per newton is 1 (kZ, kM about 0); logs without such a channel offer none."""
+    from ebm.hypotheses import UnloggedInput
+
+    powered = simulate_campaign(n_maneuvers=6, seed=3, effects=[make_effect("thrust", T_max=300.0)])
+    mans = [m.log for m in powered.maneuvers]
+    H = UnloggedInput()
+    fit = H.fit(Context(None, powered.aircraft, mans, mans[-2:], _smoothed(powered)))
+    par = fit.parameters()
+    assert "'thrust'" in fit.message and fit.p_value < 1e-6
+    assert abs(par["kX"]["value"] - 1.0) < 0.25 and abs(par["kZ"]["value"]) < 0.25 and abs(par["kM"]["value"]) < 0.25
+    none = UnloggedInput().fit(Context(None, clean.aircraft, [m.log for m in clean.maneuvers], [], _smoothed(clean)))
+    assert none.names == () and none.p_value == 1.0 and "no channel" in none.message
