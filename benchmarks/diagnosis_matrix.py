@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ebm.diagnosis import diagnose  # noqa: E402
 from ebm.flighttest import simulate_campaign  # noqa: E402
 from ebm.flighttest.effects import EFFECTS, make_effect  # noqa: E402
-from ebm.hypotheses import LIBRARY  # noqa: E402
+from ebm.hypotheses import explaining  # noqa: E402
 from ebm.pipeline import run  # noqa: E402
 
 
@@ -35,10 +35,16 @@ def parameter_error(effect, finding) -> float:
     if effect.name == "accel-lever-arm":  # the offset vector (dx, dy, dz)
         t = np.array([truth["dx"], truth.get("dy", 0.0), truth["dz"]])
         f = np.array([fitted["dx"], fitted["dy"], fitted["dz"]])
+    if effect.name == "thrust":  # a thrust logged in newtons: force per newton (1, 0, 0)
+        t = np.array([1.0, 0.0, 0.0])
+        f = np.array([fitted["kX"], fitted["kZ"], fitted["kM"]])
     return float(np.linalg.norm(f - t) / max(np.linalg.norm(t), 1e-12))
 
 
 def cell(effect_name: str | None, seed: int) -> dict:
+    """One campaign: ``effect_name`` an effect, ``a+b`` two at once, or None."""
+    if effect_name and "+" in effect_name:
+        return _combined(effect_name.split("+"), seed)
     effects = [make_effect(effect_name)] if effect_name else []
     c = simulate_campaign(seed=seed, effects=effects)
     t0 = time.perf_counter()
@@ -48,12 +54,30 @@ def cell(effect_name: str | None, seed: int) -> dict:
     claimed = [f.effect for f in d.claimed]
     row = {"effect": effect_name or "none", "seed": seed, "claimed": claimed, "seconds": seconds}
     if effect_name:
-        f = next((f for f in d.findings if f.effect == effect_name), None)
+        hyp = explaining(effect_name)
+        f = next((f for f in d.findings if f.effect == hyp), None)
         row["in_library"] = f is not None
         if f is not None:
-            row.update(found=bool(d.findings[0].effect == effect_name and d.findings[0].claimed), rank=f.rank,
+            row.update(found=bool(d.findings[0].effect == hyp and d.findings[0].claimed), rank=f.rank,
                        error=parameter_error(effects[0], f), improvement=f.improvement)
     return row
+
+
+def _combined(names, seed) -> dict:
+    effects = [make_effect(n) for n in names]
+    c = simulate_campaign(seed=seed, effects=effects)
+    t0 = time.perf_counter()
+    d = diagnose(run([m.log for m in c.maneuvers], c.aircraft, holdout=["05-stall-1"]))
+    claimed = [f.effect for f in d.claimed]
+    wanted = [explaining(n) for n in names]
+    found = all(w in claimed for w in wanted)
+    errors = [parameter_error(e, next(f for f in d.findings if f.effect == w)) for e, w in zip(effects, wanted)
+              if w is not None]
+    return {"effect": "+".join(names), "seed": seed, "claimed": claimed, "seconds": time.perf_counter() - t0,
+            "in_library": all(w is not None for w in wanted), "found": found,
+            "rank": ",".join(str(next(f.rank for f in d.findings if f.effect == w)) for w in wanted if w),
+            "error": max(errors) if errors else float("nan"),
+            "improvement": min(f.improvement for f in d.findings if f.effect in wanted)}
 
 
 def table(rows) -> str:
@@ -75,7 +99,7 @@ def table(rows) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--effects", nargs="+", default=[*LIBRARY, "none"],
+    ap.add_argument("--effects", nargs="+", default=[*EFFECTS, "none"],
                     help=f"effects to inject (known: {', '.join(EFFECTS)}; 'none' for the null case)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("diagnosis_matrix.md")))
     args = ap.parse_args(argv)

@@ -102,6 +102,8 @@ class Hypothesis:
     params: tuple[tuple[str, str, float, float, float], ...] = ()
     #: the channels (estimation/output) or coefficients (modeling) the effect shows in
     affects: tuple[str, ...] = ()
+    #: the simulator effects (ebm.flighttest.effects) it stands for; default: the one of its own name
+    explains: tuple[str, ...] = ()
     #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
     coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
@@ -479,6 +481,7 @@ class UnloggedInput(_MassHypothesis):
     """
 
     name = "unlogged-input"
+    explains = ("thrust",)
     description = "a force or moment following a log channel the model does not use"
     affects = ("CX", "CZ", "Cm")
 
@@ -554,3 +557,11 @@ def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
 
 #: The library, in the order hypotheses are tried.
 LIBRARY: dict[str, type[Hypothesis]] = {cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro, UnloggedInput)}
+
+
+def explaining(effect: str) -> str | None:
+    """The hypothesis of the library that stands for the simulator effect ``effect``, if any."""
+    for name, cls in LIBRARY.items():
+        if effect in (cls.explains or (name,)):
+            return name
+    return None
