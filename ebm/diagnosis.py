@@ -79,6 +79,9 @@ class Finding:
             "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch), "noise": self.noise.get(ch)}
                              for ch in self.before},
             "improvement": self.improvement, "evidence": [e.to_dict() for e in self.evidence],
+            **({} if LIBRARY[self.effect].augments_run else {
+                "augmented_model": "the fitted model of this finding (its parameters and detail); the model.json "
+                                   "format has no internal states such as the separation point yet"}),
         }
 
 
@@ -202,9 +205,11 @@ def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
     out = {}
     maneuvers = [sh.maneuver for sh in list(result.smoothed) + list(result.diverged)]
     for f in diagnosis.claimed:
+        H = make_hypothesis(f.effect, f.fit)
+        if not H.augments_run:
+            continue
         if progress:
             progress(f.effect)
-        H = make_hypothesis(f.effect, f.fit)
         aircraft, mans = H.apply(result.aircraft, maneuvers, f.fit.values)
         out[f.effect] = run(mans, aircraft, result.holdout, config=config, **H.run_options())
     return out

@@ -104,6 +104,9 @@ class Hypothesis:
     affects: tuple[str, ...] = ()
     #: the simulator effects (ebm.flighttest.effects) it stands for; default: the one of its own name
     explains: tuple[str, ...] = ()
+    #: whether the run can be repeated with the augmentation (an aircraft-file or log change, or a regressor);
+    #: an augmentation with internal states (the separation point) is reported by its fitted model only
+    augments_run: bool = True
     #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
     coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
@@ -374,8 +377,11 @@ class _MassHypothesis(Hypothesis):
         trial = self.mass_properties(ctx.aircraft, theta) if np.any(theta) else None
         return [coefficient_history(ctx.smoothed[n], ctx.aircraft, trial) for n in names if n in ctx.smoothed]
 
+    #: regressors the augmentation adds to the fixed design
+    extra: tuple[str, ...] = ()
+
     def _fixed_fits(self, ctx, hs, coef):
-        return fixed_fits(ctx.aircraft, hs, coef)
+        return fixed_fits(ctx.aircraft, hs, coef, self.extra)
 
     def criterion(self, ctx, theta):
         # a fixed design makes J a smooth function of theta (exactly quadratic where the coefficients are
@@ -404,19 +410,20 @@ class _MassHypothesis(Hypothesis):
         eval_names = [m.name for m in ctx.eval_maneuvers]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
         return equation_error(ctx.aircraft, self.histories(ctx, theta, fit_names),
-                              self.histories(ctx, theta, eval_names), self.affects)
+                              self.histories(ctx, theta, eval_names), self.affects, self.extra)
 
 
-def fixed_fits(aircraft, histories, coef) -> dict:
+def fixed_fits(aircraft, histories, coef, extra: tuple[str, ...] = ()) -> dict:
     """Per subspace a weighted least-squares fit of ``coef`` on a fixed design (forced terms, the whole
-    symmetric-airframe pool, the controls): {subspace: (terms, parameters, samples)}; subspaces too small
-    or ill-conditioned for it are left out."""
+    symmetric-airframe pool, the controls, ``extra`` regressors): {subspace: (terms, parameters, samples)};
+    subspaces too small or ill-conditioned for it are left out."""
     parts = partition(histories, SubspaceGrid.from_config(aircraft.subspaces))
-    names = ("alpha", "beta") + _SYMMETRIC[coef] + tuple(aircraft.controls)
+    names = ("alpha", "beta") + _SYMMETRIC[coef] + tuple(aircraft.controls) + tuple(extra)
     fits = {}
     for sid, ss in parts.items():
         d = ss.data
         terms = [Term.build(n, d) for n in names if all(f in d for f in n.split("*"))]
+        terms = [t for t in terms if np.ptp(t(d)) > 0]  # a regressor that stays zero here (no lag) drops out
         X = design(terms, d)
         # well determined fits only (10 samples per parameter, the regression's condition limit): the held-out
         # comparison must not hinge on a barely determined subspace's extrapolation
@@ -428,7 +435,7 @@ def fixed_fits(aircraft, histories, coef) -> dict:
     return fits
 
 
-def equation_error(aircraft, fit_histories, eval_histories, coefficients) -> "HeldOut":
+def equation_error(aircraft, fit_histories, eval_histories, coefficients, extra: tuple[str, ...] = ()) -> "HeldOut":
     """RMS of the evaluation histories' coefficients minus the :func:`fixed_fits` of the fit histories, over
     the evaluation samples that fall in fitted subspaces, per coefficient; and the first evaluation
     maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
@@ -437,7 +444,7 @@ def equation_error(aircraft, fit_histories, eval_histories, coefficients) -> "He
     out, noise, series = {}, {}, {}
     for coef in coefficients:
         res, sig, first = [], [], []
-        for sid, (terms, b, _) in fixed_fits(aircraft, fit_histories, coef).items():
+        for sid, (terms, b, _) in fixed_fits(aircraft, fit_histories, coef, extra).items():
             if sid in held:
                 ss = held[sid]
                 e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
@@ -546,6 +553,133 @@ class UnloggedInput(_MassHypothesis):
         return best[0]
 
 
+class SeparationLag(Hypothesis):
+    """Unsteady aerodynamics: the flow separation lags alpha (dynamic-stall hysteresis in lift).
+
+    The separation point ``x`` (1 attached, 0 separated) follows Goman and Khrabrov's
+    ``tau1 (c/V) x' + x = x0(alpha - tau2 (c/V) alpha_dot)``, ``x0 = (1 - tanh(a1 (alpha - alpha*))) / 2``,
+    and lift follows Kirchhoff: ``CL = CL_alpha ((1 + sqrt x) / 2)^2 (alpha - alpha0) + CL_q q_hat +
+    CL_de de``.  Fitted by nonlinear least squares to the smoothed CL of all modeled samples twice: with
+    the lag (tau1, tau2 free) and without it (x = x0); the likelihood ratio of the two (Gaussian, variance
+    unknown: ``n_eff ln(RSS_0 / RSS_1)``) tests the lag.  tau1, tau2 in units of c/V (the chord's transit
+    time).  Judged on the held-out maneuvers' CL.
+    """
+
+    name = "separation-lag"
+    layer = "modeling"
+    augments_run = False
+    description = "flow separation lags alpha (dynamic-stall hysteresis in lift)"
+    params = (("tau1", "c/V", 3.0, 0.0, 80.0), ("tau2", "c/V", 1.0, 0.0, 30.0))
+    affects = ("CL",)
+
+    # CL_alpha, alpha0, a1, alpha*, k_beta (alpha* + k_beta beta^2), CL_q, CL_de
+    _START = np.array([5.0, np.radians(-2.0), 15.0, np.radians(14.0), 0.0, 5.0, 0.3])
+    _LO = np.array([1.0, np.radians(-10.0), 2.0, np.radians(5.0), -20.0, -50.0, -5.0])
+    _HI = np.array([10.0, np.radians(5.0), 80.0, np.radians(30.0), 20.0, 50.0, 5.0])
+    _NP = 7
+
+    def _samples(self, ctx, names):
+        out = []
+        for n in names:
+            sh = ctx.smoothed.get(n)
+            if sh is None:
+                continue
+            h = coefficient_history(sh, ctx.aircraft)
+            d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "CL", "sigma_CZ")}
+            d["de"] = np.asarray(h["de"]) if "de" in h.data else np.zeros_like(d["t"])
+            d["tc"] = ctx.aircraft.chord / np.maximum(d["V"], 1.0)
+            out.append(d)
+        return out
+
+    @staticmethod
+    def _predict(p, tau, runs):
+        CLa, a0, a1, astar, kb, CLq, CLde = p
+        tau1, tau2 = tau
+        out = []
+        for d in runs:
+            a = d["alpha"]
+            target = _x0(a - tau2 * d["tc"] * d["alpha_dot"], a1, astar + kb * d["beta"] ** 2)
+            if tau1 > 0:
+                w = np.exp(-np.diff(d["t"]) / np.maximum(tau1 * d["tc"][1:], 1e-6))
+                x = np.empty_like(a)
+                x[0] = target[0]
+                for k in range(1, a.size):  # exact step of the first-order lag, input held over the step
+                    x[k] = target[k] + (x[k - 1] - target[k]) * w[k - 1]
+            else:
+                x = target
+            out.append(_kirchhoff(a, x, CLa, a0) + CLq * d["q_hat"] + CLde * d["de"])
+        return np.concatenate(out)
+
+    def _solve(self, runs, with_lag: bool, start=None):
+        from scipy.optimize import least_squares
+
+        y = np.concatenate([d["CL"] for d in runs])
+        if with_lag:
+            x0 = np.concatenate([self._START, [5.0, 1.0]]) if start is None else start
+            lo = np.concatenate([self._LO, [0.0, 0.0]])
+            hi = np.concatenate([self._HI, [80.0, 30.0]])
+
+            def resid(q):
+                return self._predict(q[:self._NP], q[self._NP:], runs) - y
+        else:
+            x0, lo, hi = self._START, self._LO, self._HI
+
+            def resid(q):
+                return self._predict(q, (0.0, 0.0), runs) - y
+        sol = least_squares(resid, np.clip(x0, lo, hi), bounds=(lo, hi), x_scale="jac")
+        return sol, y
+
+    def fit(self, ctx, start=None) -> HypothesisFit:
+        runs = self._samples(ctx, [m.name for m in ctx.fit_maneuvers])
+        static, y = self._solve(runs, False)
+        lagged, _ = self._solve(runs, True, np.concatenate([static.x, [5.0, 1.0]]))
+        r0, r1 = static.fun, lagged.fun
+        tau_ac = float(np.median([effective_factor(seg) for seg in np.split(r0, np.cumsum([d["t"].size for d in runs])[:-1])
+                                  if seg.size > 20]))
+        n_eff = y.size / tau_ac
+        rss0, rss1 = float(r0 @ r0), float(r1 @ r1)
+        lr = max(n_eff * np.log(rss0 / rss1), 0.0) if rss1 > 0 else 0.0
+        J = lagged.jac
+        s2 = rss1 / max(y.size - J.shape[1], 1)
+        try:
+            cov = tau_ac * s2 * np.linalg.inv(J.T @ J)
+            se = np.sqrt(np.clip(np.diag(cov)[self._NP:], 0.0, None))
+        except np.linalg.LinAlgError:
+            se = np.full(2, np.nan)
+        self._fitted = (static.x, lagged.x)
+        CLa, a0, a1, astar = lagged.x[:4]
+        return HypothesisFit(self.name, ("tau1", "tau2"), ("c/V", "c/V"), lagged.x[self._NP:], se, float(lr),
+                             float(stats.chi2.sf(lr, 2)), tau_ac, int(static.nfev + lagged.nfev),
+                             f"static curve CL_alpha {CLa:.2f}/rad, alpha0 {np.degrees(a0):.1f} deg, a1 {a1:.1f}/rad, "
+                             f"alpha* {np.degrees(astar):.1f} deg")
+
+    def held_out(self, ctx, theta) -> HeldOut:
+        """CL of the evaluation maneuvers against the lift model fitted without (theta = 0) or with the lag."""
+        runs = self._samples(ctx, [m.name for m in ctx.eval_maneuvers])
+        static, lagged = getattr(self, "_fitted", (None, None))
+        if static is None:
+            self.fit(ctx)
+            static, lagged = self._fitted
+        if np.any(theta):
+            pred = self._predict(lagged[:self._NP], theta, runs)
+        else:
+            pred = self._predict(static, (0.0, 0.0), runs)
+        y = np.concatenate([d["CL"] for d in runs])
+        e = y - pred
+        sig = np.concatenate([d["sigma_CZ"] for d in runs])
+        n0 = runs[0]["t"].size if runs else 0
+        series = {"CL": (ctx.eval_maneuvers[0].name, runs[0]["t"], e[:n0])} if runs else {}
+        return HeldOut({"CL": float(np.sqrt(np.mean(e**2)))}, {"CL": float(np.sqrt(np.mean(sig**2)))}, series)
+
+
+def _x0(alpha, a1, astar):
+    return 0.5 * (1.0 - np.tanh(a1 * (alpha - astar)))
+
+
+def _kirchhoff(alpha, x, CLa, a0):
+    return CLa * 0.25 * (1.0 + np.sqrt(np.clip(x, 0.0, 1.0))) ** 2 * (alpha - a0)
+
+
 def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
     """The hypothesis called ``name``, set up as ``fit`` found it (the channel of an unlogged input)."""
     H = LIBRARY[name]()
@@ -556,7 +690,9 @@ def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
 
 
 #: The library, in the order hypotheses are tried.
-LIBRARY: dict[str, type[Hypothesis]] = {cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro, UnloggedInput)}
+LIBRARY: dict[str, type[Hypothesis]] = {
+    cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro, UnloggedInput, SeparationLag)
+}
 
 
 def explaining(effect: str) -> str | None:

@@ -84,3 +84,27 @@ def test_an_unmodeled_thrust_is_traced_to_its_log_channel(clean):
     assert abs(par["kX"]["value"] - 1.0) < 0.25 and abs(par["kZ"]["value"]) < 0.25 and abs(par["kM"]["value"]) < 0.25
     none = UnloggedInput().fit(Context(None, clean.aircraft, [m.log for m in clean.maneuvers], [], _smoothed(clean)))
     assert none.names == () and none.p_value == 1.0 and "no channel" in none.message
+
+
+def test_flow_separation_lag_is_recovered_from_the_stalls_and_absent_where_there_is_none(default_run):
+    """Goman-Khrabrov lag tau1 = 15, tau2 = 4 c/V hidden in the default campaign: both time constants and
+    the static separation curve (a1 = 15/rad, alpha* = 15 deg) come back within 25 %, and the held-out
+    stall's CL error drops to its noise; the default campaign (no lag) gives tau1 = tau2 = 0."""
+    from ebm.hypotheses import SeparationLag
+
+    lagged = simulate_campaign(seed=0, effects=[make_effect("separation-lag", tau1=15.0, tau2=4.0)])
+    for campaign, smoothed, truth in ((lagged, _smoothed(lagged), (15.0, 4.0)),
+                                      (None, {sh.name: sh for sh in default_run.smoothed}, None)):
+        names = list(smoothed)
+        fit_m = [smoothed[n].maneuver for n in names if n != "05-stall-1"]
+        ctx = Context(None, default_run.aircraft, fit_m, [smoothed["05-stall-1"].maneuver], smoothed)
+        H = SeparationLag()
+        fit = H.fit(ctx)
+        tau1, tau2 = fit.values
+        if truth:
+            assert abs(tau1 - 15.0) < 0.25 * 15.0 and abs(tau2 - 4.0) < 0.25 * 4.0 and fit.p_value < 1e-6, fit
+            assert "alpha* 1" in fit.message
+            before, after = H.held_out(ctx, np.zeros(2)), H.held_out(ctx, fit.values)
+            assert before.rms["CL"] > 4 * before.noise["CL"] and after.rms["CL"] < 1.3 * before.noise["CL"]
+        else:
+            assert tau1 < 1.0 and tau2 < 1.0 and fit.p_value > 1e-3, fit
