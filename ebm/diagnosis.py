@@ -24,6 +24,7 @@ For a :class:`~ebm.pipeline.RunResult`:
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,8 @@ class Finding:
     rank: int = 0
     #: for the figures: {channel: (maneuver, t_before, before, t_after, after)} of the first held-out maneuver
     series: dict = field(default_factory=dict, compare=False, repr=False)
+    #: the effects claimed before this one was tested (their augmentations were applied first)
+    given: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {
@@ -78,7 +81,8 @@ class Finding:
             "fit_maneuvers": list(self.fit_maneuvers), "held_out_maneuvers": list(self.eval_maneuvers),
             "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch), "noise": self.noise.get(ch)}
                              for ch in self.before},
-            "improvement": self.improvement, "evidence": [e.to_dict() for e in self.evidence],
+            "improvement": self.improvement, "tested_given": list(self.given),
+            "evidence": [e.to_dict() for e in self.evidence],
             **({} if LIBRARY[self.effect].augments_run else {
                 "augmented_model": "the fitted model of this finding (its parameters and detail); the model.json "
                                    "format has no internal states such as the separation point yet"}),
@@ -144,57 +148,114 @@ def pooled_improvement(before: dict, after: dict, noise: dict) -> float:
     return float(1.0 - np.sqrt(num / den))
 
 
+@dataclass
+class _State:
+    """What the hypotheses are tested on: the aircraft, every maneuver's log and smoothed history (the
+    baseline's, or those re-estimated with the augmentations claimed so far), and which diverged."""
+
+    aircraft: object
+    smoothed: list
+    diverged: list
+    holdout: tuple
+    applied: list = field(default_factory=list)  # (hypothesis, theta) claimed so far, in order
+
+
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
-    """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts."""
+    """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts.
+
+    Claims are made one at a time: the hypothesis with the largest likelihood ratio per parameter among
+    the claimable ones is accepted, its augmentation applied (the maneuvers re-estimated with it), and the
+    remaining hypotheses tested again on top of it, so that an effect is not also "explained" by another
+    hypothesis that only mimics part of it.
+    """
     located = tuple(locate(result, config.locate))
-    # the maneuvers whose filter diverged are left out of the model, but they are often where an effect
-    # shows most: the estimation-layer hypotheses use them too
-    everything = list(result.smoothed) + list(result.diverged)
-    by_name = {sh.name: sh for sh in everything}
-    modeled = [sh for sh in result.smoothed if sh.name not in result.holdout]
-    findings = []
-    for name in config.hypotheses:
-        H = LIBRARY[name]()
-        if progress:
-            progress(name)
-        if H.layer == "estimation":
-            pool = [sh for sh in everything if sh.name not in result.holdout]
-            held = [sh for sh in everything if sh.name in result.holdout]
-            ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
-            fit_set = ranked[:config.max_fit_maneuvers]
-            rest = ranked[config.max_fit_maneuvers:]
-        else:
-            held = [sh for sh in result.smoothed if sh.name in result.holdout]
-            fit_set, rest = modeled, []
-        eval_set = (held or rest)[:config.max_eval_maneuvers]
-        if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
-            eval_set = fit_set[-config.max_eval_maneuvers:]
-        ctx = Context(result, result.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
-                      by_name, [sh.maneuver for sh in modeled])
-        fit = H.fit(ctx)
-        if len(fit.names):
-            b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
-            before, after, noise = b.rms, a.rms, b.noise
-            series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
-                      if ch in a.series}
-        else:  # nothing to fit (the logs carry no channel it could follow, say)
-            before, after, noise, series = {}, {}, {}, {}
-        improvement = pooled_improvement(before, after, noise)
-        claimed = fit.p_value < config.significance and improvement >= config.min_improvement
-        evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
-        findings.append(Finding(H.name, H.layer, H.description, fit, before, after, noise, improvement, claimed,
-                                tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence,
-                                series=series))
-    findings.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
-    findings = tuple(Finding(**{**f.__dict__, "rank": k + 1}) for k, f in enumerate(findings))
+    state = _State(result.aircraft, list(result.smoothed), list(result.diverged), tuple(result.holdout))
+    remaining = list(config.hypotheses)
+    accepted: list[Finding] = []
+    last: list[Finding] = []
+    while remaining:
+        tested = [_test(LIBRARY[name](), state, located, config, progress) for name in remaining]
+        tested.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
+        if not tested[0].claimed:
+            last = tested
+            break
+        best = tested[0]
+        accepted.append(best)
+        remaining.remove(best.effect)
+        last = [f for f in tested[1:]]
+        H = make_hypothesis(best.effect, best.fit)
+        if H.augments_run and remaining:
+            state = _augment(state, H, best.fit.values, progress)
+    findings = accepted + [dataclasses.replace(f, claimed=False) if f.claimed else f for f in last
+                           if f.effect not in {a.effect for a in accepted}]
+    findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(findings))
     unexplained = ()
-    if not any(f.claimed for f in findings):
+    if not accepted:
         unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p)[:20]
     return Diagnosis(findings, located, unexplained, config)
 
 
+def _augment(state: _State, H, theta, progress) -> _State:
+    """The state with ``H``'s augmentation applied: every maneuver re-estimated on the augmented aircraft/logs."""
+    from .estimation import EstimationError, estimate, tuning_for
+
+    if progress:
+        progress(f"re-estimating with {H.name}")
+    all_sh = state.smoothed + state.diverged
+    aircraft, mans = H.apply(state.aircraft, [sh.maneuver for sh in all_sh], theta)
+    ok, bad = [], []
+    for m in mans:
+        try:
+            sh = estimate(m, aircraft, tuning_for(aircraft))
+        except EstimationError:
+            continue
+        (bad if sh.health.diverged else ok).append(sh)
+    return _State(aircraft, ok, bad, state.holdout, state.applied + [(H, theta)])
+
+
+def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Finding:
+    """Fit one hypothesis on the fit maneuvers of ``state`` and judge it on the held-out ones."""
+    if progress:
+        progress(H.name)
+    # the maneuvers whose filter diverged are left out of the model, but they are often where an effect
+    # shows most: the estimation-layer hypotheses use them too
+    everything = state.smoothed + state.diverged
+    by_name = {sh.name: sh for sh in everything}
+    modeled = [sh for sh in state.smoothed if sh.name not in state.holdout]
+    if H.layer == "estimation":
+        pool = [sh for sh in everything if sh.name not in state.holdout]
+        held = [sh for sh in everything if sh.name in state.holdout]
+        ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
+        fit_set = ranked[:config.max_fit_maneuvers]
+        rest = ranked[config.max_fit_maneuvers:]
+    else:
+        held = [sh for sh in state.smoothed if sh.name in state.holdout]
+        fit_set, rest = modeled, []
+    eval_set = (held or rest)[:config.max_eval_maneuvers]
+    if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
+        eval_set = fit_set[-config.max_eval_maneuvers:]
+    ctx = Context(None, state.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
+                  by_name, [sh.maneuver for sh in modeled])
+    fit = H.fit(ctx)
+    if len(fit.names):
+        b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
+        before, after, noise = b.rms, a.rms, b.noise
+        series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
+                  if ch in a.series}
+    else:  # nothing to fit (the logs carry no channel it could follow, say)
+        before, after, noise, series = {}, {}, {}, {}
+    improvement = pooled_improvement(before, after, noise)
+    claimed = fit.p_value < config.significance and improvement >= config.min_improvement
+    evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
+    given = tuple(h.name for h, _ in state.applied)
+    return Finding(H.name, H.layer, H.description, fit, before, after, noise, improvement, claimed,
+                   tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence, series=series,
+                   given=given)
+
+
 def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
-    """For each claimed finding, the run repeated with its augmentation: {effect: RunResult}.
+    """For each claimed finding, the run repeated with its augmentation and those claimed before it (in the
+    order they were claimed): {effect: RunResult}.
 
     Its validation against the baseline's is the output layer's before/after (held-out Theil per channel).
     """
@@ -203,15 +264,19 @@ def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
 
     config = config or RegressionConfig()
     out = {}
+    aircraft = result.aircraft
     maneuvers = [sh.maneuver for sh in list(result.smoothed) + list(result.diverged)]
+    options: dict = {}
     for f in diagnosis.claimed:
         H = make_hypothesis(f.effect, f.fit)
         if not H.augments_run:
             continue
         if progress:
             progress(f.effect)
-        aircraft, mans = H.apply(result.aircraft, maneuvers, f.fit.values)
-        out[f.effect] = run(mans, aircraft, result.holdout, config=config, **H.run_options())
+        aircraft, maneuvers = H.apply(aircraft, maneuvers, f.fit.values)
+        for k, v in H.run_options().items():
+            options[k] = tuple(options.get(k, ())) + tuple(v)
+        out[f.effect] = run(maneuvers, aircraft, result.holdout, config=config, **options)
     return out
 
 
