@@ -16,8 +16,10 @@ For a :class:`~ebm.pipeline.RunResult`:
    affected channels by at least ``min_improvement``
    (:func:`pooled_improvement`):
    a statistically significant augmentation that does not fit unseen flights
-   better is not claimed.  Findings are ranked claimed first, then by the
-   likelihood-ratio statistic per parameter.
+   better is not claimed.  Claims are made one at a time (:func:`diagnose`),
+   each later hypothesis tested on top of the earlier claims; the findings are
+   ranked in the order claimed, then the rest by likelihood ratio per
+   parameter.
 4. When nothing is claimed but the located evidence holds mismatches less
    likely than ``unexplained_p``, they are reported as unexplained, with the
    hypotheses that came closest.

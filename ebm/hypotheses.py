@@ -22,9 +22,22 @@ such effect" (``tau`` corrects for autocorrelated residuals,
   symmetric about its x-z plane cannot produce those couplings
   aerodynamically; a rotating mass can).
 
+* An **unlogged input** takes a force and pitching moment per unit of a log
+  channel the model does not use out of the coefficients, with the same
+  equation-error likelihood.
+* The **separation lag** is a global lift model (Goman-Khrabrov separation
+  point, Kirchhoff lift) fitted by nonlinear least squares with and without
+  the lag; its likelihood ratio is ``n_eff ln(RSS_0 / RSS_1)``.
+
 ``theta_hat`` and its covariance come from a quadratic response surface of
-``J`` around the estimate (two refinements), the covariance being ``tau``
-times the inverse Hessian.
+``J`` around the estimate (up to ``max_iterations`` Newton steps inside a
+trust region of four steps), the covariance being ``tau`` times the inverse
+Hessian.
+
+Each hypothesis is judged on held-out maneuvers by :meth:`Hypothesis.held_out`:
+the smoothed residuals of its channels (vanes), or the equation error of the
+coefficients it changes against fixed-design subspace fits of the other
+maneuvers (:func:`equation_error`), each with the noise the model assumes.
 """
 from __future__ import annotations
 
