@@ -293,7 +293,7 @@ def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypothes
     t0 = time.perf_counter()
     dcfg = DiagnosisConfig() if hypotheses is None else DiagnosisConfig(hypotheses=tuple(hypotheses))
     say("\ndiagnosis (hypotheses fitted on the modeled maneuvers, judged on held-out ones):")
-    d = diagnose(result, dcfg, progress=lambda name: say(f"  {'hypothesis':12s} {name}"))
+    d = diagnose(result, dcfg, progress=lambda name: say(f"  {'diagnose':12s} {name}"))
     aug = augmented_runs(result, d, config, progress=lambda name: say(f"  {'augmented':12s} {name}"))
     write_diagnosis(out, d, result, aug, figures=figures)
     say(f"done in {time.perf_counter() - t0:.0f} s")

@@ -202,7 +202,7 @@ def _augment(state: _State, H, theta, progress) -> _State:
     from .estimation import EstimationError, estimate, tuning_for
 
     if progress:
-        progress(f"re-estimating with {H.name}")
+        progress(f"every maneuver again, with {H.name} claimed")
     all_sh = state.smoothed + state.diverged
     aircraft, mans = H.apply(state.aircraft, [sh.maneuver for sh in all_sh], theta)
     ok, bad = [], []
