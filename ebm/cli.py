@@ -70,19 +70,27 @@ The run is repeated from its inputs; then:
 1. locate: where the filter's innovations are biased, coloured or out of
    their chi-square bounds (maneuver, channel, time window), which subspace
    fits lack fit, which validation channels depart, each with a p-value;
-2. test each hypothesis of the library (vane-lag: air-data vanes that lag;
-   accel-lever-arm: accelerometer elsewhere than the aircraft file says;
-   engine-gyro: a rotating engine's angular momentum): fit its physical
-   parameters by maximum likelihood, with standard errors and a
-   likelihood-ratio test against "no such effect";
+2. test each hypothesis of the library: fit its physical parameters by
+   maximum likelihood, with standard errors and a likelihood-ratio test
+   against "no such effect":
+     vane-lag          air-data vanes that read late (tau [s])
+     accel-lever-arm   accelerometer elsewhere than the file says (dx dy dz [m])
+     engine-gyro       a rotating engine's angular momentum (H [kg m^2/s])
+     unlogged-input    a force/moment following a log channel the model does
+                       not use, e.g. an undeclared thrust (kX kZ kM per unit)
+     separation-lag    dynamic-stall hysteresis in lift (tau1 tau2 [c/V])
 3. claim an effect only when the test is significant (p < 0.001) and the
-   augmentation lowers the held-out error of its channels by at least 15 %
-   (fitted on the modeled maneuvers, judged on the held-out ones).
+   augmentation removes at least 15 % of the held-out mismatch beyond the
+   noise (fitted on the modeled maneuvers, judged on the held-out ones);
+   claims are made one at a time, each later hypothesis tested with the
+   earlier claims applied.
 
 Writes RESULTS_DIR/diagnosis.json (findings with parameters, statistics,
 held-out error before and after; the located evidence), figures/diagnosis-*.png
 and, per claimed effect, augmented/<effect>/ (aircraft.json, model.json,
-validation.json of the run repeated with the augmentation).
+validation.json of the run repeated with the claims so far; not for
+separation-lag, whose state model.json cannot hold yet: its fitted lift model
+is in the finding).
 """
 
 _EVALUATE_DESCRIPTION = """\
