@@ -233,6 +233,8 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
     else:
         held = [sh for sh in state.smoothed if sh.name in state.holdout]
         fit_set, rest = modeled, []
+        if not held and len(modeled) > config.max_eval_maneuvers:  # no hold-out: keep the last ones unseen
+            fit_set, rest = modeled[:-config.max_eval_maneuvers], modeled[-config.max_eval_maneuvers:]
     eval_set = (held or rest)[:config.max_eval_maneuvers]
     if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
         eval_set = fit_set[-config.max_eval_maneuvers:]
