@@ -302,3 +302,17 @@ def test_run_keeps_its_inputs_and_diagnose_finds_a_concealed_vane_lag(tmp_path, 
     assert "vane-lag" in out and "CLAIMED" in out
     assert main(["diagnose", str(res)]) == 1
     assert "--force" in capsys.readouterr().err
+
+
+def test_diagnose_refuses_a_folder_that_is_not_a_results_folder(tmp_path, capsys):
+    """No run.json: one line that names the file and says what to do; a missing folder is a usage error."""
+    (tmp_path / "res").mkdir()
+    assert main(["diagnose", str(tmp_path / "res")]) == 1
+    err = capsys.readouterr().err
+    assert "run.json" in err and "ebm run" in err
+    with pytest.raises(SystemExit) as e:
+        main(["diagnose", str(tmp_path / "nope")])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["diagnose", str(tmp_path / "res"), "--hypotheses", "gremlins"])
+    assert "gremlins" in capsys.readouterr().err
