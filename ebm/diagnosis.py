@@ -32,8 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
-from .hypotheses import LIBRARY, Context, HypothesisFit, make_hypothesis
-from .maneuver import is_vane
+from .hypotheses import LIBRARY, Context, HypothesisFit, affected, make_hypothesis
 
 __all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
            "output_comparison"]
@@ -116,13 +115,9 @@ class Diagnosis:
         }
 
 
-def _channel_matches(ch: str, affects) -> bool:
-    return any(ch == a or (a == "vanes" and is_vane(ch)) for a in affects)
-
-
 def _score(sh, affects) -> float:
     z = normalised_innovations(sh)
-    vals = [np.nanmean(v * v) for ch, v in z.items() if _channel_matches(ch, affects)]
+    vals = [np.nanmean(v * v) for ch, v in z.items() if affected(ch, affects)]
     return float(np.mean(vals)) if vals else 0.0
 
 
@@ -172,25 +167,19 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
     """
     located = tuple(locate(result, config.locate))
     state = _State(result.aircraft, list(result.smoothed), list(result.diverged), tuple(result.holdout))
-    remaining = list(config.hypotheses)
+    tested = [_test(LIBRARY[name](), state, located, config, progress) for name in config.hypotheses]
     accepted: list[Finding] = []
-    last: list[Finding] = []
-    while remaining:
-        tested = [_test(LIBRARY[name](), state, located, config, progress) for name in remaining]
+    while tested:
         tested.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
         if not tested[0].claimed:
-            last = tested
             break
-        best = tested[0]
+        best = tested.pop(0)
         accepted.append(best)
-        remaining.remove(best.effect)
-        last = [f for f in tested[1:]]
         H = make_hypothesis(best.effect, best.fit)
-        if H.augments_run and remaining:
+        if H.changes_estimation and tested:  # what the rest were tested on has changed: test them again
             state = _augment(state, H, best.fit.values, progress)
-    findings = accepted + [dataclasses.replace(f, claimed=False) if f.claimed else f for f in last
-                           if f.effect not in {a.effect for a in accepted}]
-    findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(findings))
+            tested = [_test(LIBRARY[f.effect](), state, located, config, progress) for f in tested]
+    findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(accepted + tested))
     unexplained = ()
     if not accepted:
         unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p)[:20]
@@ -238,7 +227,7 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
     eval_set = (held or rest)[:config.max_eval_maneuvers]
     if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
         eval_set = fit_set[-config.max_eval_maneuvers:]
-    ctx = Context(None, state.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
+    ctx = Context(state.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
                   by_name, [sh.maneuver for sh in modeled])
     fit = H.fit(ctx)
     if len(fit.names):
@@ -250,7 +239,7 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
         before, after, noise, series = {}, {}, {}, {}
     improvement = pooled_improvement(before, after, noise)
     claimed = fit.p_value < config.significance and improvement >= config.min_improvement
-    evidence = tuple(e for e in located if any(_channel_matches(ch, H.affects) for ch in e.channels))[:10]
+    evidence = tuple(e for e in located if any(affected(ch, H.affects) for ch in e.channels))[:10]
     given = tuple(h.name for h, _ in state.applied)
     return Finding(H.name, H.layer, H.description, fit, before, after, noise, improvement, claimed,
                    tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence, series=series,

@@ -50,16 +50,21 @@ from scipy import stats
 
 from .aircraft import Aircraft
 from .coefficients import coefficient_history
-from .discrepancy import effective_factor
+from .discrepancy import effective_factor, normalised_innovations
 from .estimation import EstimationError, estimate, tuning_for
 from .frozen import FrozenMap
-from .maneuver import Maneuver, is_vane
+from .maneuver import Maneuver, channel_quantity, is_vane
 from .measurements import h, measurement_model
 from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
 __all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro",
-           "UnloggedInput", "make_hypothesis", "advance"]
+           "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected", "explaining", "Context"]
+
+
+def affected(channel: str, affects) -> bool:
+    """Whether ``channel`` is among ``affects`` (where ``"vanes"`` stands for every vane channel)."""
+    return any(channel == a or (a == "vanes" and is_vane(channel)) for a in affects)
 
 
 def filter_nll(fr) -> float:
@@ -89,6 +94,8 @@ class HypothesisFit:
     tau: float
     evaluations: int
     message: str = ""
+    #: keyword arguments that set the hypothesis up as it was fitted (the channel of an unlogged input)
+    setup: dict = field(default_factory=dict)
 
     def parameters(self) -> dict:
         return {n: {"value": float(v), "se": float(s), "unit": u}
@@ -120,6 +127,9 @@ class Hypothesis:
     #: whether the run can be repeated with the augmentation (an aircraft-file or log change, or a regressor);
     #: an augmentation with internal states (the separation point) is reported by its fitted model only
     augments_run: bool = True
+    #: whether :meth:`apply` changes the aircraft or the logs the filter runs on (then a claim means
+    #: re-estimating the maneuvers before the other hypotheses are tested again)
+    changes_estimation: bool = True
     #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
     coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
@@ -215,18 +225,21 @@ def _gradient_hessian(coef, k, step):
 
 @dataclass
 class Context:
-    """What the hypotheses work on: the run, its aircraft, the maneuvers fitted and those judged on."""
+    """What the hypotheses work on: the aircraft, the maneuvers fitted and those judged on."""
 
-    result: object
     aircraft: Aircraft
     fit_maneuvers: list[Maneuver]
     eval_maneuvers: list[Maneuver]
     smoothed: dict = field(default_factory=dict)  # name -> SmoothedHistory of the baseline
     #: the maneuvers a held-out equation error is fitted on (default: the fit maneuvers)
     reference_maneuvers: list = field(default_factory=list)
+    _histories: dict = field(default_factory=dict, repr=False)
 
-    def tuning(self, aircraft):
-        return tuning_for(aircraft)
+    def history(self, name: str):
+        """The baseline coefficient history of maneuver ``name`` (computed once)."""
+        if name not in self._histories:
+            self._histories[name] = coefficient_history(self.smoothed[name], self.aircraft)
+        return self._histories[name]
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -236,8 +249,8 @@ class Context:
 class _FilterHypothesis(Hypothesis):
     layer = "estimation"
 
-    def criterion(self, ctx, theta, maneuvers=None):
-        ac, mans = self.apply(ctx.aircraft, list(ctx.fit_maneuvers if maneuvers is None else maneuvers), theta)
+    def criterion(self, ctx, theta):
+        ac, mans = self.apply(ctx.aircraft, list(ctx.fit_maneuvers), theta)
         total = 0.0
         for m in mans:
             try:
@@ -248,8 +261,6 @@ class _FilterHypothesis(Hypothesis):
         return total
 
     def tau(self, ctx):
-        from .discrepancy import normalised_innovations
-
         taus = []
         for m in ctx.fit_maneuvers:
             sh = ctx.smoothed.get(m.name)
@@ -277,14 +288,13 @@ class _FilterHypothesis(Hypothesis):
             mm = measurement_model(ac, sh.channels, sh.layout)
             yhat = h(0.0, sh.x, None, mm)
             for j, ch in enumerate(mm.channels):
-                if any(ch == c or (c == "vanes" and is_vane(ch)) for c in self.affects):
+                if affected(ch, self.affects):
                     v = np.asarray(m[ch], dtype=float) - yhat[:, j]
                     sums.setdefault(ch, []).append(v[np.isfinite(v)])
                     series.setdefault(ch, (m.name, sh.t, v))
                     noise[ch] = float(mm.sigma[j])
         rms = {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}
         return HeldOut(rms, noise, series)
-
 
     def _held_out_equation_error(self, ctx, theta):
         """Re-estimate the fit and evaluation maneuvers with ``theta`` and compare their coefficients."""
@@ -387,7 +397,9 @@ class _MassHypothesis(Hypothesis):
         return (self.mass_properties(aircraft, theta) if np.any(theta) else aircraft), maneuvers
 
     def histories(self, ctx, theta, names):
-        trial = self.mass_properties(ctx.aircraft, theta) if np.any(theta) else None
+        if not np.any(theta):
+            return [ctx.history(n) for n in names if n in ctx.smoothed]
+        trial = self.mass_properties(ctx.aircraft, theta)
         return [coefficient_history(ctx.smoothed[n], ctx.aircraft, trial) for n in names if n in ctx.smoothed]
 
     #: regressors the augmentation adds to the fixed design
@@ -502,6 +514,7 @@ class UnloggedInput(_MassHypothesis):
 
     name = "unlogged-input"
     explains = ("thrust",)
+    changes_estimation = False
     description = "a force or moment following a log channel the model does not use"
     affects = ("CX", "CZ", "Cm")
 
@@ -513,8 +526,6 @@ class UnloggedInput(_MassHypothesis):
     @staticmethod
     def candidates(maneuvers, aircraft) -> list[tuple[str, str]]:
         """Extra numeric channels every maneuver carries and that vary: (name, unit)."""
-        from .maneuver import channel_quantity
-
         if not maneuvers:
             return []
         names = [c for c in maneuvers[0].channels if channel_quantity(c, aircraft.controls) is None]
@@ -534,7 +545,7 @@ class UnloggedInput(_MassHypothesis):
             sh = ctx.smoothed.get(n)
             if sh is None:
                 continue
-            h = coefficient_history(sh, ctx.aircraft)
+            h = ctx.history(n)
             u = np.asarray(sh.maneuver[self.channel], dtype=float)
             qS = np.asarray(h["qbar"]) * ctx.aircraft.wing_area
             data = dict(h.data)
@@ -556,7 +567,8 @@ class UnloggedInput(_MassHypothesis):
         for channel, unit in self.candidates(mans, ctx.aircraft):
             trial = UnloggedInput(channel, unit)
             f = Hypothesis.fit(trial, ctx, start)
-            f = dataclasses.replace(f, message=f"channel '{channel}' [{unit or '-'}]")
+            f = dataclasses.replace(f, message=f"channel '{channel}' [{unit or '-'}]",
+                                    setup={"channel": channel, "unit": unit})
             if best is None or f.lr > best[0].lr:
                 best = (f, trial)
         if best is None:
@@ -581,6 +593,7 @@ class SeparationLag(Hypothesis):
     name = "separation-lag"
     layer = "modeling"
     augments_run = False
+    changes_estimation = False
     description = "flow separation lags alpha (dynamic-stall hysteresis in lift)"
     params = (("tau1", "c/V", 3.0, 0.0, 80.0), ("tau2", "c/V", 1.0, 0.0, 30.0))
     affects = ("CL",)
@@ -594,10 +607,9 @@ class SeparationLag(Hypothesis):
     def _samples(self, ctx, names):
         out = []
         for n in names:
-            sh = ctx.smoothed.get(n)
-            if sh is None:
+            if n not in ctx.smoothed:
                 continue
-            h = coefficient_history(sh, ctx.aircraft)
+            h = ctx.history(n)
             d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "CL", "sigma_CZ")}
             d["de"] = np.asarray(h["de"]) if "de" in h.data else np.zeros_like(d["t"])
             d["tc"] = ctx.aircraft.chord / np.maximum(d["V"], 1.0)
@@ -695,11 +707,7 @@ def _kirchhoff(alpha, x, CLa, a0):
 
 def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
     """The hypothesis called ``name``, set up as ``fit`` found it (the channel of an unlogged input)."""
-    H = LIBRARY[name]()
-    if isinstance(H, UnloggedInput) and fit is not None and fit.message.startswith("channel '"):
-        channel = fit.message.split("'")[1]
-        H = UnloggedInput(channel, fit.units[0].split("/", 1)[1] if fit.units else "")
-    return H
+    return LIBRARY[name](**(fit.setup if fit is not None else {}))
 
 
 #: The library, in the order hypotheses are tried.

@@ -44,7 +44,7 @@ def test_vane_lag_is_recovered_and_absent_where_there_is_none(clean):
     H = VaneLag()
     for campaign, truth in ((lagged, 0.08), (clean, 0.0)):
         mans = [m.log for m in campaign.maneuvers]
-        ctx = Context(None, campaign.aircraft, [mans[1], mans[3]], [mans[4]], {})
+        ctx = Context(campaign.aircraft, [mans[1], mans[3]], [mans[4]], {})
         fit = H.fit(ctx)
         tau = fit.parameters()["tau"]["value"]
         if truth:
@@ -61,7 +61,7 @@ def test_engine_angular_momentum_is_recovered_and_absent_where_there_is_none(cle
     H = EngineGyro()
     for campaign, truth in ((powered, 1200.0), (clean, 0.0)):
         mans = [m.log for m in campaign.maneuvers]
-        ctx = Context(None, campaign.aircraft, mans, mans[-2:], _smoothed(campaign))
+        ctx = Context(campaign.aircraft, mans, mans[-2:], _smoothed(campaign))
         fit = H.fit(ctx)
         value = fit.parameters()["H"]["value"]
         if truth:
@@ -78,11 +78,11 @@ def test_an_unmodeled_thrust_is_traced_to_its_log_channel(clean):
     powered = simulate_campaign(n_maneuvers=6, seed=3, effects=[make_effect("thrust", T_max=300.0)])
     mans = [m.log for m in powered.maneuvers]
     H = UnloggedInput()
-    fit = H.fit(Context(None, powered.aircraft, mans, mans[-2:], _smoothed(powered)))
+    fit = H.fit(Context(powered.aircraft, mans, mans[-2:], _smoothed(powered)))
     par = fit.parameters()
     assert "'thrust'" in fit.message and fit.p_value < 1e-6
     assert abs(par["kX"]["value"] - 1.0) < 0.25 and abs(par["kZ"]["value"]) < 0.25 and abs(par["kM"]["value"]) < 0.25
-    none = UnloggedInput().fit(Context(None, clean.aircraft, [m.log for m in clean.maneuvers], [], _smoothed(clean)))
+    none = UnloggedInput().fit(Context(clean.aircraft, [m.log for m in clean.maneuvers], [], _smoothed(clean)))
     assert none.names == () and none.p_value == 1.0 and "no channel" in none.message
 
 
@@ -97,7 +97,7 @@ def test_flow_separation_lag_is_recovered_from_the_stalls_and_absent_where_there
                                       (None, {sh.name: sh for sh in default_run.smoothed}, None)):
         names = list(smoothed)
         fit_m = [smoothed[n].maneuver for n in names if n != "05-stall-1"]
-        ctx = Context(None, default_run.aircraft, fit_m, [smoothed["05-stall-1"].maneuver], smoothed)
+        ctx = Context(default_run.aircraft, fit_m, [smoothed["05-stall-1"].maneuver], smoothed)
         H = SeparationLag()
         fit = H.fit(ctx)
         tau1, tau2 = fit.values
