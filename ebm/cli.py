@@ -334,18 +334,15 @@ def _serve(args) -> int:
     import uvicorn
 
     from service.app import create_app
-    from service.db import SchemaError
-    from service.settings import Settings
 
-    settings = Settings()
-    _service_db()  # refuse a database of a newer schema before the server starts
+    # migrate, or refuse a database of a newer schema, with a one-line message before the server starts
+    # (inside uvicorn a start-up error is only logged)
+    settings, engine, _ = _service_db()
+    engine.dispose()
     print(f"ebm serve: http://{args.host}:{args.port}/api/v1 (docs /docs), database {settings.database_url}, "
           f"{'no worker' if args.no_worker else 'one embedded worker'}", flush=True)
-    try:
-        uvicorn.run(create_app(settings, embedded_worker=not args.no_worker), host=args.host, port=args.port,
-                    log_level="info")
-    except SchemaError as e:
-        raise _UsageError(str(e)) from None
+    uvicorn.run(create_app(settings, embedded_worker=not args.no_worker), host=args.host, port=args.port,
+                log_level="info")
     return 0
 
 

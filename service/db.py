@@ -11,7 +11,6 @@ begin a plain deferred transaction and, under WAL, never wait for a writer.
 """
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
@@ -24,7 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from .settings import Settings
 
-__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "SchemaError", "session_scope"]
+__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "SchemaError"]
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 READ_ONLY = "ebm_read_only"
@@ -68,20 +67,6 @@ def make_sessionmaker(engine: Engine, read_only: bool = False) -> sessionmaker[S
     """Sessions on ``engine``; ``read_only`` ones do not take SQLite's write lock when they begin."""
     return sessionmaker(engine.execution_options(**{READ_ONLY: True}) if read_only else engine,
                         expire_on_commit=False)
-
-
-@contextmanager
-def session_scope(factory: sessionmaker[Session]):
-    """A session committed on success and rolled back on error."""
-    s = factory()
-    try:
-        yield s
-        s.commit()
-    except BaseException:
-        s.rollback()
-        raise
-    finally:
-        s.close()
 
 
 def alembic_config(engine: Engine | None = None) -> Config:

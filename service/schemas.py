@@ -5,21 +5,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ebm.regression import RegressionConfig
 
-__all__ = ["ErrorBody", "CampaignCreate", "ModelOptions", "ModelCreate", "UploadAccepted", "ModelAccepted",
-           "Created", "JobPublic"]
+__all__ = ["CampaignCreate", "ModelOptions", "ModelCreate", "UploadAccepted", "ModelAccepted", "JobPublic"]
 
 _RC = RegressionConfig()
-
-
-class ErrorBody(BaseModel):
-    """Every 4xx/5xx answer: what went wrong, in words a person can act on."""
-
-    message: str
-    status: int
-
-
-class Created(BaseModel):
-    id: int
 
 
 class CampaignCreate(BaseModel):

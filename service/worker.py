@@ -30,7 +30,6 @@ from . import queue
 from .convert import aircraft_from_bytes, estimation_row, maneuver_from_bytes, model_rows
 from .models import (
     AircraftRow,
-    Blob,
     Campaign,
     FitRow,
     Job,
@@ -42,6 +41,7 @@ from .models import (
     TermRow,
 )
 from .settings import Settings
+from .storage import load_blob
 
 __all__ = ["Worker", "JobFailed"]
 
@@ -134,7 +134,7 @@ class Worker:
         with self.sessions() as s:
             m = s.get(ManeuverRow, job.maneuver_id)
             aircraft_row = s.get(AircraftRow, s.get(Campaign, m.campaign_id).aircraft_id)
-            data, ac_bytes = s.get(Blob, m.sha256).content, s.get(Blob, aircraft_row.sha256).content
+            data, ac_bytes = load_blob(s, m.sha256), load_blob(s, aircraft_row.sha256)
             name, filename = m.name, m.filename or f"maneuver-{m.id}.csv"
         beat.progress(0.05, "parse")
         try:
@@ -167,7 +167,7 @@ class Worker:
             model = s.get(ModelRow, job.model_id)
             campaign = s.get(Campaign, model.campaign_id)
             aircraft_row = s.get(AircraftRow, campaign.aircraft_id)
-            ac_bytes = s.get(Blob, aircraft_row.sha256).content
+            ac_bytes = load_blob(s, aircraft_row.sha256)
             mans = s.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == campaign.id)
                              .order_by(ManeuverRow.id)).scalars().all()
             pending = s.execute(select(Job.id).where(Job.kind == JobKind.estimate.value,
@@ -179,7 +179,7 @@ class Worker:
             done = {r.maneuver_id: r for r in s.execute(select(ManeuverResult).where(
                 ManeuverResult.maneuver_id.in_([m.id for m in mans]))).scalars()}
             use = [m for m in mans if m.id in done and not done[m.id].diverged]
-            inputs = [(m.id, m.name, m.filename or f"maneuver-{m.id}.csv", s.get(Blob, m.sha256).content) for m in use]
+            inputs = [(m.id, m.name, m.filename or f"maneuver-{m.id}.csv", load_blob(s, m.sha256)) for m in use]
             holdout = json.loads(model.holdout)
             options = json.loads(model.options)
         if not inputs:

@@ -12,8 +12,8 @@ from ebm.aircraft import AircraftError
 
 from ..convert import aircraft_from_bytes, aircraft_public
 from ..deps import get_session, require
-from ..models import AircraftRow, Blob, Role, utcnow
-from ..storage import store_blob
+from ..models import AircraftRow, Role, utcnow
+from ..storage import load_blob, store_blob
 from ._common import get_or_404
 
 router = APIRouter(prefix="/aircraft", tags=["aircraft"])
@@ -49,4 +49,4 @@ def _create(session: Session, data: bytes):
 def get_aircraft(aircraft_id: int, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The aircraft's name, hash and its file as uploaded (parsed JSON)."""
     row = get_or_404(session, AircraftRow, aircraft_id, "aircraft")
-    return aircraft_public(row, json.loads(session.get(Blob, row.sha256).content.decode("utf-8-sig")))
+    return aircraft_public(row, json.loads(load_blob(session, row.sha256).decode("utf-8-sig")))

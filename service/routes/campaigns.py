@@ -14,9 +14,9 @@ from ebm.io import LogError
 from .. import queue
 from ..convert import aircraft_from_bytes, job_public, maneuver_from_bytes, utc
 from ..deps import get_session, require
-from ..models import AircraftRow, Blob, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
+from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
 from ..schemas import CampaignCreate, ModelAccepted, ModelCreate, UploadAccepted
-from ..storage import store_blob
+from ..storage import load_blob, store_blob
 from ._common import get_or_404, latest_job
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
@@ -105,7 +105,7 @@ def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(
         return JSONResponse(existing.model_dump(), status_code=200)
     ac_row = session.get(AircraftRow, campaign.aircraft_id)
     try:
-        aircraft = aircraft_from_bytes(session.get(Blob, ac_row.sha256).content, f"aircraft {ac_row.id}")
+        aircraft = aircraft_from_bytes(load_blob(session, ac_row.sha256), f"aircraft {ac_row.id}")
         m = maneuver_from_bytes(data, filename, (name or "").strip() or None, aircraft)
     except (LogError, AircraftError) as e:
         raise HTTPException(422, f"{e} (the file's bytes are stored as sha256 {digest}; nothing else was)") from None

@@ -17,7 +17,6 @@ from sqlalchemy import select, update
 
 from service import queue
 from service.models import Job, JobEvent, JobKind, JobState, utcnow
-from service.worker import Worker
 
 
 def _enqueue(sessions, n: int = 1, max_attempts: int = 3) -> list[int]:
