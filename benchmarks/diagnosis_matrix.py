@@ -10,6 +10,7 @@ a 2-core machine.  Effects the library has no hypothesis for yet are run too and
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -25,20 +26,24 @@ from ebm.hypotheses import explaining  # noqa: E402
 from ebm.pipeline import run  # noqa: E402
 
 
+#: the hypothesis' parameter that stands for each of the effect's (where the names differ)
+_NAMES = {"structural-mode": {"f_n": "f"}}
+
+
 def parameter_error(effect, finding) -> float:
-    """Relative error of the fitted parameters against the injected ones (vector norm for a vector)."""
-    truth = {k: v for k, v in effect.params.items()}
-    fitted = {k: v["value"] for k, v in finding.fit.parameters().items()}
-    keys = [k for k in fitted if k in truth] or list(fitted)
-    t = np.array([truth.get(k, 0.0) for k in keys])
-    f = np.array([fitted[k] for k in keys])
+    """The largest relative error of a fitted parameter against the injected one; for a vector whose parts
+    may be zero (the lever arm's offset, the thrust's force per newton) the vector's relative error."""
+    truth = dict(effect.params)
+    fitted = {_NAMES.get(effect.name, {}).get(k, k): v["value"] for k, v in finding.fit.parameters().items()}
     if effect.name == "accel-lever-arm":  # the offset vector (dx, dy, dz)
         t = np.array([truth["dx"], truth.get("dy", 0.0), truth["dz"]])
         f = np.array([fitted["dx"], fitted["dy"], fitted["dz"]])
+        return float(np.linalg.norm(f - t) / np.linalg.norm(t))
     if effect.name == "thrust":  # a thrust logged in newtons: force per newton (1, 0, 0)
-        t = np.array([1.0, 0.0, 0.0])
         f = np.array([fitted["kX"], fitted["kZ"], fitted["kM"]])
-    return float(np.linalg.norm(f - t) / max(np.linalg.norm(t), 1e-12))
+        return float(np.linalg.norm(f - [1.0, 0.0, 0.0]))
+    keys = [k for k in fitted if k in truth and truth[k] != 0.0]
+    return float(max(abs(fitted[k] - truth[k]) / abs(truth[k]) for k in keys))
 
 
 def cell(effect_name: str | None, seed: int) -> dict:
@@ -59,7 +64,8 @@ def cell(effect_name: str | None, seed: int) -> dict:
         row["in_library"] = f is not None
         if f is not None:
             row.update(found=bool(d.findings[0].effect == hyp and d.findings[0].claimed), rank=f.rank,
-                       error=parameter_error(effects[0], f), improvement=f.improvement)
+                       error=parameter_error(effects[0], f), improvement=f.improvement,
+                       fitted={k: v["value"] for k, v in f.fit.parameters().items()})
     return row
 
 
@@ -102,12 +108,16 @@ def main(argv=None) -> int:
     ap.add_argument("--effects", nargs="+", default=[*EFFECTS, "none"],
                     help=f"effects to inject (known: {', '.join(EFFECTS)}; 'none' for the null case)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("diagnosis_matrix.md")))
+    ap.add_argument("--json", help="also append each row as a JSON line to this file")
     args = ap.parse_args(argv)
     rows = []
     for name in args.effects:
         for seed in args.seeds:
             rows.append(cell(None if name == "none" else name, seed))
             print(table(rows[-1:]).splitlines()[-1], flush=True)
+            if args.json:
+                with open(args.json, "a") as fh:
+                    fh.write(json.dumps(rows[-1]) + "\n")
     text = (f"# Diagnosis matrix\n\nDefault Schweizer 2-32 campaign (16 maneuvers), 05-stall-1 held out, effects at "
             f"their default strength; seeds {', '.join(map(str, args.seeds))}.\n\n" + table(rows) + "\n")
     Path(args.out).write_text(text)

@@ -75,18 +75,28 @@ The run is repeated from its inputs; then:
    against "no such effect":
      vane-lag          air-data vanes that read late (tau [s])
      accel-lever-arm   accelerometer elsewhere than the file says (dx dy dz [m])
+     structural-mode   a lightly damped structural mode in az (f_n [Hz],
+                       zeta [-], rms [m/s^2])
      engine-gyro       a rotating engine's angular momentum (H [kg m^2/s])
+     ixz-error         a product of inertia off the file's (dIxz [kg m^2])
      unlogged-input    a force/moment following a log channel the model does
                        not use, e.g. an undeclared thrust (kX kZ kM per unit)
-     separation-lag    dynamic-stall hysteresis in lift (tau1 tau2 [c/V])
+     separation-lag    dynamic-stall hysteresis in lift and pitching moment
+                       (tau1 tau2 [c/V])
 3. claim an effect only when the test is significant (p < 0.001) and the
    augmentation removes at least 15 % of the held-out mismatch beyond the
-   noise (fitted on the modeled maneuvers, judged on the held-out ones);
-   claims are made one at a time, each later hypothesis tested with the
-   earlier claims applied.
+   noise (fitted on the modeled maneuvers, judged on the held-out ones and,
+   for the mass-property and unlogged-input hypotheses, by a 4-fold
+   cross-validation over the modeled maneuvers); claims are made one at a
+   time, each later hypothesis tested with the earlier claims applied;
+4. significant mismatches that no claimed effect acts on are reported as
+   unexplained, and for the coefficient fits among them a sparse search of
+   the residual over a term library shows the best few terms.
 
 Writes RESULTS_DIR/diagnosis.json (findings with parameters, statistics,
-held-out error before and after; the located evidence), figures/diagnosis-*.png
+held-out error before and after; the located evidence; the unexplained
+mismatches and terms), figures/diagnosis-*.png (residuals before and after
+with the located windows shaded; hysteresis loops for separation-lag)
 and, per claimed effect, augmented/<effect>/ (aircraft.json, model.json,
 validation.json of the run repeated with the claims so far; not for
 separation-lag, whose state model.json cannot hold yet: its fitted lift model
@@ -312,8 +322,13 @@ def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypothes
         say(f"  {f.rank}. {f.effect:16s} {verdict:12s} {pars or 'nothing to fit'}{detail}; LR {f.fit.lr:.1f} "
             f"(p {f.fit.p_value:.2g}), held-out {f.layer} error {-100 * f.improvement:+.0f} %")
     if not d.claimed:
-        say("  no effect claimed" + (f"; {len(d.unexplained)} mismatches stay unexplained (diagnosis.json)"
-                                     if d.unexplained else ""))
+        say("  no effect claimed")
+    if d.unexplained:
+        say(f"  unexplained: {len(d.unexplained)} significant mismatches no claimed effect acts on (diagnosis.json)")
+        for r in d.unexplained_terms:
+            found = ", ".join(f"{n} ({v:+.3g}, F {F:.0f})" for n, v, F in r.terms) or "no term of the library helps"
+            say(f"    {r.coefficient} in {r.subspace}: lack of fit {r.lack_of_fit_before:.1f} -> "
+                f"{r.lack_of_fit_after:.1f} with {found}")
     say(f"  -> {out / 'diagnosis.json'}" + (f", augmented models in {out / 'augmented'}" if aug else ""))
 
 

@@ -20,9 +20,13 @@ For a :class:`~ebm.pipeline.RunResult`:
    each later hypothesis tested on top of the earlier claims; the findings are
    ranked in the order claimed, then the rest by likelihood ratio per
    parameter.
-4. When nothing is claimed but the located evidence holds mismatches less
-   likely than ``unexplained_p``, they are reported as unexplained, with the
-   hypotheses that came closest.
+4. Located mismatches less likely than ``unexplained_p`` in channels and
+   coefficients that no claimed hypothesis acts on are reported as
+   **unexplained**; for the coefficients among them a sparse search over a
+   term library (every regressor, their pairwise products and squares, the
+   cubes of the angles and lateral rates; :func:`residual_structure`) fits the regression
+   residual by stepwise partial F-tests and shows the best few terms: the
+   structure the model lacks, for the analyst to name.
 """
 from __future__ import annotations
 
@@ -31,11 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import itertools
+
 from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
 from .hypotheses import LIBRARY, Context, HypothesisFit, affected, make_hypothesis
+from .regression import RegressionConfig, stepwise
 
 __all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
-           "output_comparison"]
+           "output_comparison", "ResidualTerms", "residual_structure"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,9 @@ class DiagnosisConfig:
     max_fit_maneuvers: int = 3
     max_eval_maneuvers: int = 3
     unexplained_p: float = 1e-6
+    #: coefficient fits searched for the structure they lack, and terms shown per fit
+    max_searches: int = 6
+    max_search_terms: int = 3
     hypotheses: tuple[str, ...] = tuple(LIBRARY)
     locate: LocateConfig = LocateConfig()
 
@@ -72,6 +82,10 @@ class Finding:
     series: dict = field(default_factory=dict, compare=False, repr=False)
     #: the effects claimed before this one was tested (their augmentations were applied first)
     given: tuple[str, ...] = ()
+    #: folds of the cross-validation by maneuver the held-out error includes (0: the held-out maneuvers only)
+    folds: int = 0
+    #: for the figures: hysteresis loops {coefficient: (maneuver, alpha, recorded, before, after)}
+    loops: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_dict(self) -> dict:
         return {
@@ -83,6 +97,7 @@ class Finding:
             "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch), "noise": self.noise.get(ch)}
                              for ch in self.before},
             "improvement": self.improvement, "tested_given": list(self.given),
+            "cross_validation_folds": self.folds,
             "evidence": [e.to_dict() for e in self.evidence],
             **({} if LIBRARY[self.effect].augments_run else {
                 "augmented_model": "the fitted model of this finding (its parameters and detail); the model.json "
@@ -91,11 +106,31 @@ class Finding:
 
 
 @dataclass(frozen=True)
+class ResidualTerms:
+    """What a sparse search found in one coefficient fit's residual: the terms (name, value, partial F) in
+    the order they entered, and the lack of fit (residual / estimation sigma) before and after them."""
+
+    coefficient: str
+    subspace: str
+    n: int
+    lack_of_fit_before: float
+    lack_of_fit_after: float
+    terms: tuple[tuple[str, float, float], ...]
+
+    def to_dict(self) -> dict:
+        return {"coefficient": self.coefficient, "subspace": self.subspace, "samples": self.n,
+                "lack_of_fit_before": self.lack_of_fit_before, "lack_of_fit_after": self.lack_of_fit_after,
+                "terms": [{"term": n, "value": v, "partial_f": f} for n, v, f in self.terms]}
+
+
+@dataclass(frozen=True)
 class Diagnosis:
     findings: tuple[Finding, ...]
     located: tuple[Evidence, ...]
     unexplained: tuple[Evidence, ...] = ()
     config: DiagnosisConfig = field(default_factory=DiagnosisConfig)
+    #: the sparse searches of the unexplained coefficient fits
+    unexplained_terms: tuple[ResidualTerms, ...] = ()
 
     @property
     def claimed(self) -> tuple[Finding, ...]:
@@ -108,6 +143,7 @@ class Diagnosis:
             "claimed": [f.effect for f in self.claimed],
             "findings": [f.to_dict() for f in self.findings],
             "unexplained": [e.to_dict() for e in self.unexplained],
+            "unexplained_terms": [r.to_dict() for r in self.unexplained_terms],
             "located": [e.to_dict() for e in self.located[:200]],
             "located_total": len(self.located),
             "rules": {"significance": c.significance, "min_improvement": c.min_improvement,
@@ -180,10 +216,49 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
             state = _augment(state, H, best.fit.values, progress)
             tested = [_test(LIBRARY[f.effect](), state, located, config, progress) for f in tested]
     findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(accepted + tested))
-    unexplained = ()
-    if not accepted:
-        unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p)[:20]
-    return Diagnosis(findings, located, unexplained, config)
+    acted_on = {c for f in accepted for a in LIBRARY[f.effect].affects for c in _ALIASES.get(a, (a,))}
+    unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p
+                        and not any(affected(ch, acted_on) for ch in e.channels))[:20]
+    searched = [e for e in unexplained if e.kind == "lack-of-fit"][:config.max_searches]
+    terms = tuple(r for r in (residual_structure(result, e, config.max_search_terms) for e in searched) if r)
+    return Diagnosis(findings, located, unexplained, config, terms)
+
+
+#: the model coefficients a hypothesis' coefficient stands for (lift and drag are body-axis CX, CZ)
+_ALIASES = {"CL": ("CL", "CX", "CZ"), "CD": ("CD", "CX", "CZ"), "az": ("az", "CZ"), "ax": ("ax", "CX")}
+
+
+def residual_structure(result, evidence: Evidence, max_terms: int = 3) -> ResidualTerms | None:
+    """The terms that best describe the residual of the coefficient fit named by a lack-of-fit ``evidence``:
+    stepwise regression (:func:`ebm.regression.stepwise`, the run's F thresholds, nothing forced) of the
+    residual on a library of every regressor of the subspace's samples (angles, rates, controls, the
+    run's extra inputs), their pairwise products and squares, and the cubes of alpha, beta, p_hat and r_hat
+    (a saturating roll damping, say); None where the fit
+    or its samples are not in the result."""
+    if not evidence.subspaces or not evidence.channels:
+        return None
+    sid, coef = evidence.subspaces[0], evidence.channels[0]
+    fit = result.model.fits.get((sid, coef))
+    ss = result.subspaces.get(sid)
+    if fit is None or ss is None or fit.status != "fitted":
+        return None
+    data = dict(ss.data)
+    base = ("alpha", "beta", "p_hat", "q_hat", "r_hat", "alpha_dot_hat")
+    skip = set(base) | {"t", "beta_vane", "V", "qbar", "rho", "alpha_dot", "CL", "CD", "CC"}
+    inputs = tuple(k for k in data if k not in skip and not k.startswith("C") and not k.startswith("sigma_"))
+    variables = [v for v in base + inputs if v in data and np.ptp(np.asarray(data[v], float)) > 0]
+    library = variables + [f"{a}*{b}" for a, b in itertools.combinations_with_replacement(variables, 2)]
+    library += [f"{v}*{v}*{v}" for v in ("alpha", "beta", "p_hat", "r_hat") if v in variables]
+    have = {t.term.name for t in fit.terms}
+    data["residual"] = np.asarray(data[coef], float) - fit.predict(data)
+    data["sigma_residual"] = data[f"sigma_{coef}"]
+    cfg = dataclasses.replace(RegressionConfig(), forced=(), candidates=tuple(n for n in library if n not in have),
+                              control_products=(), max_terms=max_terms)
+    found = stepwise(sid, "residual", data, cfg)
+    if found.status != "fitted":
+        return None
+    return ResidualTerms(coef, sid, fit.n, fit.lack_of_fit, found.lack_of_fit,
+                         tuple((t.term.name, t.value, t.partial_f) for t in found.terms))
 
 
 def _augment(state: _State, H, theta, progress) -> _State:
@@ -219,6 +294,8 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
         ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
         fit_set = ranked[:config.max_fit_maneuvers]
         rest = ranked[config.max_fit_maneuvers:]
+        if H.fit_all:
+            fit_set, rest = (pool, []) if held else (pool[:-config.max_eval_maneuvers], pool[-config.max_eval_maneuvers:])
     else:
         held = [sh for sh in state.smoothed if sh.name in state.holdout]
         fit_set, rest = modeled, []
@@ -230,20 +307,58 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
     ctx = Context(state.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
                   by_name, [sh.maneuver for sh in modeled])
     fit = H.fit(ctx)
+    folds = 0
     if len(fit.names):
-        b, a = H.held_out(ctx, np.zeros(len(H.params))), H.held_out(ctx, fit.values)
-        before, after, noise = b.rms, a.rms, b.noise
+        b, a = H.judge(ctx, fit.values)
         series = {ch: (m, t, y, a.series[ch][1], a.series[ch][2]) for ch, (m, t, y) in b.series.items()
                   if ch in a.series}
+        loops = {ch: (m, al, rec, mod, a.loops[ch][3]) for ch, (m, al, rec, mod) in b.loops.items() if ch in a.loops}
+        pairs = [(b, a)]
+        if H.cv_folds and len(modeled) >= 2 * H.cv_folds:
+            folds = H.cv_folds
+            pairs += _cross_validate(H, fit, ctx, [sh.maneuver for sh in modeled], folds)
+            eval_set = list(eval_set) + [sh for sh in modeled if sh not in eval_set]
+        before, noise = _pool([p[0] for p in pairs])
+        after, _ = _pool([p[1] for p in pairs])
     else:  # nothing to fit (the logs carry no channel it could follow, say)
-        before, after, noise, series = {}, {}, {}, {}
+        before, after, noise, series, loops = {}, {}, {}, {}, {}
     improvement = pooled_improvement(before, after, noise)
     claimed = fit.p_value < config.significance and improvement >= config.min_improvement
     evidence = tuple(e for e in located if any(affected(ch, H.affects) for ch in e.channels))[:10]
     given = tuple(h.name for h, _ in state.applied)
     return Finding(H.name, H.layer, H.description, fit, before, after, noise, improvement, claimed,
                    tuple(sh.name for sh in fit_set), tuple(sh.name for sh in eval_set), evidence, series=series,
-                   given=given)
+                   given=given, folds=folds, loops=loops)
+
+
+def _cross_validate(H, fit, ctx, modeled, folds: int) -> list:
+    """Cross-validation by maneuver: for each of ``folds`` folds of the modeled maneuvers the hypothesis is
+    fitted again without them (starting from ``fit``) and judged on them: [(before, after)]."""
+    out = []
+    for i in range(folds):
+        fold = modeled[i::folds]
+        names = {m.name for m in fold}
+        rest = [m for m in modeled if m.name not in names]
+        cf = Context(ctx.aircraft, rest, fold, ctx.smoothed, rest, _histories=ctx._histories)
+        Hf = make_hypothesis(H.name, fit)
+        ff = Hf.fit(cf, start=fit.values)
+        out.append(Hf.judge(cf, ff.values))
+    return out
+
+
+def _pool(held: list) -> tuple[dict, dict]:
+    """RMS and noise per channel over several held-out sets, weighted by their sample counts."""
+    rms, noise = {}, {}
+    for ch in held[0].rms:
+        parts = [(h.count.get(ch, 1), h.rms[ch], h.noise.get(ch, np.nan)) for h in held
+                 if ch in h.rms and np.isfinite(h.rms[ch]) and h.count.get(ch, 1) > 0]
+        if not parts:
+            rms[ch], noise[ch] = held[0].rms[ch], held[0].noise.get(ch, np.nan)
+            continue
+        n = np.array([p[0] for p in parts], float)
+        rms[ch] = float(np.sqrt(np.sum(n * np.array([p[1] for p in parts]) ** 2) / n.sum()))
+        noise[ch] = float(np.sqrt(np.sum(n * np.array([p[2] for p in parts]) ** 2) / n.sum()))
+    return rms, noise
 
 
 def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:

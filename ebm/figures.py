@@ -229,4 +229,26 @@ def diagnosis_figures(diagnosis, top: int = 3) -> dict:
         axes[-1, 0].set_xlabel("t [s]")
         fig.tight_layout()
         figs[f"diagnosis-{f.effect}"] = fig
+        if f.loops:
+            figs[f"diagnosis-{f.effect}-loops"] = _loops_figure(f)
     return figs
+
+
+def _loops_figure(f):
+    """Hysteresis loops of a finding: the recorded coefficient against alpha, with the baseline's and the
+    augmented model's."""
+    chans = list(f.loops)[:3]
+    fig, axes = plt.subplots(1, len(chans), figsize=(3.4 * len(chans), 3.2), squeeze=False)
+    for ax, ch in zip(axes[0], chans):
+        man, alpha, rec, before, after = f.loops[ch]
+        deg = np.degrees(alpha)
+        ax.plot(deg, rec, lw=0.8, color="k", label="recorded (smoothed)")
+        ax.plot(deg, before, lw=0.8, ls="--", label="baseline")
+        ax.plot(deg, after, lw=0.8, label=f"with {f.effect}")
+        ax.set_xlabel("alpha [deg]")
+        ax.set_ylabel(f"{ch} [-]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{f.effect}: hysteresis loops, held-out {f.loops[chans[0]][0]}", fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -12,8 +12,12 @@ such effect" (``tau`` corrects for autocorrelated residuals,
   positions) take the filter's innovation likelihood,
   ``J = sum_k 1/2 (nu_k^T D_k^-1 nu_k + log det D_k)`` (Eqs. 23-29), with the
   filter and smoother re-run on the augmented aircraft and logs.
+* A **structural mode** in the accelerometer is fitted to the spectrum of
+  the recorded az (a debiased Whittle likelihood, no filtering) and judged by
+  re-estimating with the mode's Wiener estimate removed.
 * Hypotheses about **mass properties** that the filter absorbs into the
-  moment states (engine angular momentum) recompute the coefficients from the
+  moment states (engine angular momentum, the product of inertia Ixz)
+  recompute the coefficients from the
   smoothed rates and angular accelerations (no re-filtering,
   :func:`ebm.coefficients.coefficient_history` with ``mass_properties``) and
   take the equation-error likelihood of a symmetric-airframe regression:
@@ -34,14 +38,25 @@ such effect" (``tau`` corrects for autocorrelated residuals,
 trust region of four steps), the covariance being ``tau`` times the inverse
 Hessian.
 
-Each hypothesis is judged on held-out maneuvers by :meth:`Hypothesis.held_out`:
-the smoothed residuals of its channels (vanes), or the equation error of the
-coefficients it changes against fixed-design subspace fits of the other
-maneuvers (:func:`equation_error`), each with the noise the model assumes.
+Each hypothesis is judged on held-out maneuvers by :meth:`Hypothesis.judge`
+(:meth:`Hypothesis.held_out` without and with the augmentation): the smoothed
+residuals of its channels (vanes), or the equation error of the coefficients
+it changes against fixed-design subspace fits of the other maneuvers
+(:func:`equation_error`), each with the noise the model assumes.  The
+mass-property and unlogged-input hypotheses are judged where their signature
+shows (the samples it changes by more than half their noise, where the other
+maneuvers' fit interpolates) and also by a cross-validation over folds of the
+modeled maneuvers (``cv_folds``, :mod:`ebm.diagnosis`).
+
+The centre of mass has no hypothesis: an offset d moves the moment reference
+(absorbed exactly by Cm_0 and Cm_alpha, as a static-margin change is) and the
+accelerometer's lever arm by -d, which ``accel-lever-arm`` tests (at the
+default campaign's excitation its standard error is about 0.1 m).
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 from dataclasses import dataclass, field
 
@@ -58,8 +73,8 @@ from .measurements import h, measurement_model
 from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
-__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "EngineGyro",
-           "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected", "explaining", "Context"]
+__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "StructuralMode", "EngineGyro",
+           "IxzError", "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected", "explaining", "Context"]
 
 
 def affected(channel: str, affects) -> bool:
@@ -111,6 +126,10 @@ class HeldOut:
     rms: dict
     noise: dict
     series: dict = field(default_factory=dict, compare=False, repr=False)
+    #: samples behind each RMS (pooling several held-out sets weights by it)
+    count: dict = field(default_factory=dict)
+    #: hysteresis loops of the first maneuver, {coefficient: (maneuver, alpha [rad], recorded, model)}
+    loops: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 class Hypothesis:
@@ -133,6 +152,10 @@ class Hypothesis:
     #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
     coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
+    #: folds of a cross-validation by maneuver over the modeled maneuvers, beside the held-out ones (0: none)
+    cv_folds: int = 0
+    #: an estimation hypothesis fitted on every maneuver not held out (not only the most affected few)
+    fit_all: bool = False
 
     def apply(self, aircraft: Aircraft, maneuvers: list[Maneuver], theta) -> tuple[Aircraft, list[Maneuver]]:
         """The aircraft and logs with the augmentation ``theta`` (what the estimation runs on)."""
@@ -147,6 +170,10 @@ class Hypothesis:
 
     def tau(self, ctx: "Context") -> float:
         return 1.0
+
+    def judge(self, ctx: "Context", theta) -> tuple["HeldOut", "HeldOut"]:
+        """The held-out fit without and with the augmentation ``theta`` (:meth:`held_out` of each)."""
+        return self.held_out(ctx, np.zeros(len(self.params))), self.held_out(ctx, theta)
 
     # --- fit ----------------------------------------------------------------
 
@@ -199,7 +226,8 @@ class Hypothesis:
         lr = max(2.0 * (j0 - jhat) / tau, 0.0)
         try:
             cov = tau * np.linalg.inv(Hm)
-            se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            var = np.diag(cov)
+            se = np.where(var > 0.0, np.sqrt(np.abs(var)), np.nan)  # NaN: not convex along that parameter
         except (np.linalg.LinAlgError, TypeError):
             se = np.full(k, np.nan)
         return HypothesisFit(self.name, tuple(p[0] for p in self.params), tuple(p[1] for p in self.params),
@@ -294,7 +322,7 @@ class _FilterHypothesis(Hypothesis):
                     series.setdefault(ch, (m.name, sh.t, v))
                     noise[ch] = float(mm.sigma[j])
         rms = {ch: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for ch, v in sums.items()}
-        return HeldOut(rms, noise, series)
+        return HeldOut(rms, noise, series, {ch: sum(x.size for x in v) for ch, v in sums.items()})
 
     def _held_out_equation_error(self, ctx, theta):
         """Re-estimate the fit and evaluation maneuvers with ``theta`` and compare their coefficients."""
@@ -340,6 +368,16 @@ def advance(t: np.ndarray, v: np.ndarray, tau: float) -> np.ndarray:
     noise down and reward any shift).  The linear trend between the ends is removed first and the record
     mirrored, so the periodic extension has no jump; missing samples are bridged linearly and stay missing.
     """
+    return spectral_filter(t, v, lambda f: np.exp(2j * np.pi * f * tau), tau)
+
+
+def spectral_filter(t: np.ndarray, v: np.ndarray, response, shift: float = 0.0) -> np.ndarray:
+    """``v`` through the frequency response ``response(f [Hz])`` (non-causal, in the frequency domain).
+
+    The linear trend between the ends is removed first (and put back moved by ``shift`` [s], for a
+    delay) and the record mirrored, so the periodic extension has no jump; missing samples are bridged
+    linearly and stay missing.  A log not sampled uniformly can only be shifted (``np.interp``).
+    """
     v = np.asarray(v, dtype=float)
     ok = np.isfinite(v)
     if ok.sum() < 4:
@@ -347,13 +385,209 @@ def advance(t: np.ndarray, v: np.ndarray, tau: float) -> np.ndarray:
     x = np.interp(t, t[ok], v[ok])
     dt = float(np.median(np.diff(t)))
     if np.max(np.abs(np.diff(t) - dt)) > 1e-6 * max(dt, 1e-12):
-        return np.where(ok, np.interp(t + tau, t, x), np.nan)  # not uniform: the best a log allows
+        return np.where(ok, np.interp(t + shift, t, x), np.nan)  # not uniform: the best a log allows
     trend = x[0] + (x[-1] - x[0]) * (t - t[0]) / (t[-1] - t[0])
     y = np.concatenate([x - trend, (x - trend)[::-1]])
     f = np.fft.rfftfreq(y.size, dt)
-    shifted = np.fft.irfft(np.fft.rfft(y) * np.exp(2j * np.pi * f * tau), n=y.size)[: x.size]
-    trend_shifted = x[0] + (x[-1] - x[0]) * (t + tau - t[0]) / (t[-1] - t[0])
-    return np.where(ok, shifted + trend_shifted, np.nan)
+    out = np.fft.irfft(np.fft.rfft(y) * response(f), n=y.size)[: x.size]
+    trend_moved = x[0] + (x[-1] - x[0]) * (t + shift - t[0]) / (t[-1] - t[0])
+    return np.where(ok, out + trend_moved, np.nan)
+
+
+class StructuralMode(_FilterHypothesis):
+    """A lightly damped structural mode (wing bending) in the accelerometer's z channel: a random modal
+    acceleration of band-pass spectrum ``S_m(f) = rms^2 B(f) / int B``, ``B = |2 zeta w s / (s^2 + 2 zeta w s
+    + w^2)|^2`` at ``s = 2 pi i f``, ``w = 2 pi f_n``.  A rigid-body model has no motion at ``f_n``; the filter
+    takes part of it into the force states, where it passes for aerodynamics.
+
+    Signature: a narrow peak in the spectrum of the az innovations (where it starts the fit).  Fit: the
+    debiased Whittle likelihood (Sykulski et al. 2019) of the Hann-tapered periodogram of the recorded az
+    of the fit maneuvers, in a band around the peak: each ordinate is exponential with mean
+    ``(S_m * K)(f) + c0 + c1 (f - f_0)``, ``K`` the taper's spectral window (so the taper's smearing does
+    not pass for damping) and a straight floor per maneuver for the noise and the rigid body's tail.  The
+    likelihood ratio against the floor alone tests the mode (``tau``: the taper's equivalent noise bandwidth
+    of 1.5 bins; ``f_n`` is not defined without a mode, so the chi-square law is approximate, and the
+    held-out test guards the claim).  ``rms`` is the mode as the data system records it (after its
+    presampling filter).  Augmentation: az with the mode's Wiener estimate removed, ``az (S_n / (S_n +
+    S_m))``, ``S_n = 2 sigma^2 / f_s`` the sensor's white noise; judged on the held-out equation error of
+    CZ after re-estimating with it, where the mode otherwise lands.
+    """
+
+    name = "structural-mode"
+    description = "a lightly damped structural mode (wing bending) in the accelerometers"
+    params = (("f_n", "Hz", 0.05, 0.3, 9.7), ("zeta", "-", 0.01, 0.003, 0.5), ("rms", "m/s^2", 0.03, 0.0, 5.0))
+    affects = ("az",)
+    coefficients = ("CZ",)
+    #: half-width [Hz] of the band around the peak the likelihood uses, at least
+    band_hz = 1.0
+    #: the fit is cheap (no filtering) and the damping needs long records: every modeled maneuver is fitted
+    fit_all = True
+
+    @staticmethod
+    def spectra(f, theta, sigma, fs):
+        """(S_m, S_n): one-sided densities [(m/s^2)^2/Hz] at ``f`` [Hz] for ``theta = (f_n, zeta, rms)``; ``rms``
+        is the mode's over all frequencies."""
+        fn, zeta, rms = (float(v) for v in theta)
+        Sn = 2.0 * sigma**2 / fs
+        if rms <= 0.0 or fn <= 0.0:
+            return np.zeros_like(np.asarray(f, float)), Sn
+
+        nu, w = 2.0 * np.pi * np.asarray(f, float), 2.0 * np.pi * fn
+        B = (2.0 * zeta * w * nu) ** 2 / ((w * w - nu * nu) ** 2 + (2.0 * zeta * w * nu) ** 2)
+        return rms**2 * B / (np.pi * zeta * fn), Sn  # int_0^inf B df = pi zeta f_n
+
+    def apply(self, aircraft, maneuvers, theta):
+        if len(theta) < 3 or float(theta[2]) <= 0.0:
+            return aircraft, maneuvers
+        sigma = aircraft.sensors.accelerometer_sigma
+        out = []
+        for m in maneuvers:
+            if "az" not in m.channels:
+                out.append(m)
+                continue
+            fs = 1.0 / float(np.median(np.diff(m.t)))
+            ch = dict(m.channels)
+            ch["az"] = spectral_filter(m.t, m["az"], functools.partial(self.wiener, theta=theta, sigma=sigma, fs=fs))
+            out.append(dataclasses.replace(m, channels=ch))
+        return aircraft, out
+
+    @classmethod
+    def wiener(cls, f, theta, sigma, fs):
+        """The Wiener filter ``S_n / (S_n + S_m)`` that takes the mode out of az."""
+        Sm, Sn = cls.spectra(f, theta, sigma, fs)
+        return Sn / (Sn + Sm)
+
+    def start(self, ctx) -> np.ndarray:
+        """The signature: the peak of the pooled az innovation spectrum; its half-power width and the power
+        above the median level give zeta and the modal RMS to start from."""
+        from scipy import signal as sps
+
+        psd, freq = [], None
+        for m in ctx.fit_maneuvers:
+            sh = ctx.smoothed.get(m.name)
+            if sh is None or "az" not in sh.channels:
+                continue
+            nu = sh.innovation[:, list(sh.channels).index("az")]
+            nu = nu[np.isfinite(nu)]
+            if nu.size < 64:
+                continue
+            freq, P = sps.welch(nu, fs=1.0 / float(np.median(np.diff(sh.t))), nperseg=min(256, nu.size))
+            psd.append(P)
+        if not psd:
+            return np.zeros(3)
+        P = np.mean(psd, axis=0)
+        band = (freq > 0.5) & (freq < freq[-1] - 0.5)
+        k = int(np.flatnonzero(band)[np.argmax(P[band])])
+        floor = float(np.median(P))
+        half = floor + 0.5 * (P[k] - floor)
+        lo, hi = k, k
+        while lo > 0 and P[lo - 1] > half:
+            lo -= 1
+        while hi < P.size - 1 and P[hi + 1] > half:
+            hi += 1
+        df = freq[1] - freq[0]
+        zeta = float(np.clip((hi - lo + 1) * df / (2.0 * max(freq[k], df)), 0.01, 0.3))
+        rms = float(np.sqrt(max(np.sum(P[lo:hi + 1] - floor) * df, 0.0)))
+        return np.array([float(freq[k]), zeta, max(rms, 0.05)])
+
+    def _records(self, ctx, f0, zeta0):
+        """Per fit maneuver: the band's frequencies, the tapered periodogram there, and the taper's spectral
+        window on a fine grid of offsets (for the expected periodogram)."""
+        from scipy import signal as sps
+
+        out = []
+        for m in ctx.fit_maneuvers:
+            if "az" not in m.channels:
+                continue
+            v = np.asarray(m["az"], float)
+            v = v[np.isfinite(v)]
+            if v.size < 128:
+                continue
+            fs = 1.0 / float(np.median(np.diff(m.t)))
+            freq, I = sps.periodogram(v, fs=fs, window="hann", detrend="linear")
+            half = max(self.band_hz, 8.0 * zeta0 * f0)
+            sel = (np.abs(freq - f0) <= half) & (freq > 0.3) & (freq < fs / 2.0 - 0.3)
+            if sel.sum() < 8:
+                continue
+            w = sps.get_window("hann", v.size)
+            d = fs / (8.0 * v.size)
+            offsets = np.arange(-half, half + d / 2, d)
+            W = np.exp(-2j * np.pi * np.outer(offsets, np.arange(v.size)) / fs) @ w
+            K = np.abs(W) ** 2 / (fs * float(w @ w))
+            out.append({"f": freq[sel], "I": I[sel], "fs": fs, "offsets": offsets, "K": K * d})
+        return out
+
+    def _whittle(self, recs, theta, floors, f0):
+        # the mode's smeared spectrum depends on theta and the record's grid only: computed once per theta
+        # (the floors' finite differences reuse it)
+        key = tuple(float(v) for v in theta)
+        if getattr(self, "_mode_cache", (None,))[0] != key:
+            grids = {}
+            for rec in recs:
+                g = (rec["f"][0], rec["f"].size, rec["fs"], rec["offsets"].size)
+                if g not in grids:
+                    Sm, _ = self.spectra(rec["f"][:, None] - rec["offsets"][None, :], theta, 0.0, rec["fs"])
+                    grids[g] = Sm @ rec["K"]
+            self._mode_cache = (key, grids)
+        grids = self._mode_cache[1]
+        total = 0.0
+        for rec, (c0, c1) in zip(recs, floors):
+            mode = grids[(rec["f"][0], rec["f"].size, rec["fs"], rec["offsets"].size)]
+            E = np.maximum(mode + c0 + c1 * (rec["f"] - f0), 1e-12 * float(np.median(rec["I"])) + 1e-300)
+            total += float(np.sum(np.log(E) + rec["I"] / E))
+        return total
+
+    def _solve(self, recs, f0, theta0, with_mode: bool):
+        from scipy.optimize import minimize
+
+        n = len(recs)
+        fl0 = np.concatenate([[np.log(np.median(r["I"])), 0.0] for r in recs])
+
+        def unpack(q):
+            floors = [(np.exp(q[2 * i]), q[2 * i + 1] * np.exp(q[2 * i])) for i in range(n)]
+            theta = (q[2 * n], np.exp(q[2 * n + 1]), np.exp(q[2 * n + 2])) if with_mode else (0.0, 0.0, 0.0)
+            return theta, floors
+
+        def nll(q):
+            theta, floors = unpack(q)
+            return self._whittle(recs, theta, floors, f0)
+
+        q0 = np.concatenate([fl0, [theta0[0], np.log(theta0[1]), np.log(theta0[2])]]) if with_mode else fl0
+        bounds = [(None, None), (-5.0, 5.0)] * n
+        if with_mode:
+            bounds += [(max(0.3, f0 - 1.0), f0 + 1.0), (np.log(0.003), np.log(0.5)), (np.log(1e-4), np.log(5.0))]
+        sol = minimize(nll, q0, method="L-BFGS-B", bounds=bounds)
+        return sol, unpack(sol.x)
+
+    def fit(self, ctx, start=None):
+        theta0 = self.start(ctx) if start is None else np.asarray(start, float)
+        names, units = tuple(p[0] for p in self.params), tuple(p[1] for p in self.params)
+        recs = self._records(ctx, theta0[0], theta0[1]) if theta0[2] > 0 else []
+        if not recs:
+            return HypothesisFit(self.name, names, units, np.zeros(3), np.full(3, np.nan), 0.0, 1.0, 1.0, 0,
+                                 "no az record long enough for a spectrum")
+        f0 = float(theta0[0])
+        null, _ = self._solve(recs, f0, theta0, False)
+        full, (theta, floors) = self._solve(recs, f0, theta0, True)
+        tau = 1.5  # the Hann taper's equivalent noise bandwidth, in bins
+        lr = max(2.0 * (null.fun - full.fun) / tau, 0.0)
+        theta = np.array(theta, float)
+        # standard errors: the numerical Hessian of the likelihood in (f_n, zeta, rms), the floors held
+        h = np.maximum(np.abs(theta) * 1e-3, 1e-6)
+        H = np.empty((3, 3))
+        for i, j in itertools.product(range(3), repeat=2):
+            J = [self._whittle(recs, theta + di * h[i] * np.eye(3)[i] + dj * h[j] * np.eye(3)[j], floors, f0)
+                 for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+            H[i, j] = (J[0] - J[1] - J[2] + J[3]) / (4.0 * h[i] * h[j])
+        try:
+            var = np.diag(tau * np.linalg.inv(H))
+            se = np.where(var > 0, np.sqrt(np.abs(var)), np.nan)
+        except np.linalg.LinAlgError:
+            se = np.full(3, np.nan)
+        return HypothesisFit(self.name, names, units, theta, se, float(lr), float(stats.chi2.sf(lr, 3)), tau,
+                             int(null.nfev + full.nfev),
+                             f"debiased Whittle fit of the az spectrum within {max(self.band_hz, 8 * theta0[1] * f0):.2g} "
+                             f"Hz of {f0:.2f} Hz over {len(recs)} maneuvers")
 
 
 class AccelLeverArm(_FilterHypothesis):
@@ -389,6 +623,10 @@ _SYMMETRIC = {"CX": _LONGITUDINAL, "CZ": _LONGITUDINAL, "Cm": _LONGITUDINAL,
 
 class _MassHypothesis(Hypothesis):
     layer = "modeling"
+    #: also judged by cross-validation over this many folds of the modeled maneuvers (the signature of a
+    #: mass property or an unlogged input shows only in the maneuvers that excite it, which a run's one
+    #: held-out maneuver need not be)
+    cv_folds = 4
 
     def mass_properties(self, aircraft, theta) -> Aircraft:
         raise NotImplementedError
@@ -432,10 +670,38 @@ class _MassHypothesis(Hypothesis):
 
     def held_out(self, ctx, theta) -> "HeldOut":
         """Equation error of the evaluation maneuvers (:func:`equation_error`) with the augmentation ``theta``."""
+        return _held_out_from(self._residuals(ctx, theta), self._first(ctx))
+
+    def _residuals(self, ctx, theta, interpolate_only=False):
         eval_names = [m.name for m in ctx.eval_maneuvers]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
-        return equation_error(ctx.aircraft, self.histories(ctx, theta, fit_names),
-                              self.histories(ctx, theta, eval_names), self.affects, self.extra)
+        fit_h, eval_h = self.histories(ctx, theta, fit_names), self.histories(ctx, theta, eval_names)
+        return {c: _equation_residuals(ctx.aircraft, fit_h, eval_h, c, self.extra, interpolate_only)
+                for c in self.affects}
+
+    @staticmethod
+    def _first(ctx):
+        return ctx.eval_maneuvers[0].name if ctx.eval_maneuvers else ""
+
+    #: the change, in units of the coefficient's noise, that makes a sample part of the held-out judgement
+    signature_threshold = 0.5
+
+    def judge(self, ctx, theta):
+        """The equation error before and after over the evaluation samples where the augmentation changes the
+        coefficient by more than ``signature_threshold`` times its noise and the reference fit interpolates
+        (every regressor within the other maneuvers' range in that subspace): where the hypothesis predicts
+        a visible signature, does taking it out bring the data closer to the aerodynamics of the other
+        maneuvers?  (Over all samples, the aerodynamic lack of fit of the high-alpha subspaces would swamp
+        an effect that shows only in the maneuvers and instants that excite it; an extrapolated fit, which
+        is where a signature in the rates often lies, would swamp it too.)"""
+        r0 = self._residuals(ctx, np.zeros(len(self.params)), True)
+        r1 = self._residuals(ctx, theta, True)
+        k = self.signature_threshold
+        mask = {c: {sid: np.abs(r1[c][sid][4] - v) > k * s for sid, (_, s, _, _, v) in r0[c].items() if sid in r1[c]}
+                for c in r0}
+        r0 = {c: {sid: v for sid, v in parts.items() if sid in mask[c]} for c, parts in r0.items()}
+        r1 = {c: {sid: v for sid, v in parts.items() if sid in mask[c]} for c, parts in r1.items()}
+        return _held_out_from(r0, self._first(ctx), mask), _held_out_from(r1, self._first(ctx), mask)
 
 
 def fixed_fits(aircraft, histories, coef, extra: tuple[str, ...] = ()) -> dict:
@@ -460,30 +726,55 @@ def fixed_fits(aircraft, histories, coef, extra: tuple[str, ...] = ()) -> dict:
     return fits
 
 
-def equation_error(aircraft, fit_histories, eval_histories, coefficients, extra: tuple[str, ...] = ()) -> "HeldOut":
-    """RMS of the evaluation histories' coefficients minus the :func:`fixed_fits` of the fit histories, over
-    the evaluation samples that fall in fitted subspaces, per coefficient; and the first evaluation
-    maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
+def _equation_residuals(aircraft, fit_histories, eval_histories, coef, extra=(), interpolate_only=False) -> dict:
+    """{subspace: (residual, sigma, maneuver, t, value)} of the evaluation histories' ``coef`` against the
+    :func:`fixed_fits` of the fit histories, over the subspaces fitted (with ``interpolate_only``, over the
+    evaluation samples whose every regressor lies within the fit samples' range: no extrapolation)."""
     held = partition(eval_histories, SubspaceGrid.from_config(aircraft.subspaces))
-    first_name = eval_histories[0].maneuver if eval_histories else ""
-    out, noise, series = {}, {}, {}
-    for coef in coefficients:
+    out = {}
+    for sid, (terms, b, ss) in fixed_fits(aircraft, fit_histories, coef, extra).items():
+        if sid in held:
+            d = held[sid].data
+            keep = np.ones(held[sid].maneuver.size, bool)
+            if interpolate_only:
+                for f in {f for t in terms for f in t.factors}:
+                    ref = np.asarray(ss.data[f], float)
+                    keep &= (np.asarray(d[f]) >= ref.min()) & (np.asarray(d[f]) <= ref.max())
+            out[sid] = tuple(np.asarray(v)[keep] for v in (
+                np.asarray(d[coef]) - design(terms, d) @ b, d[f"sigma_{coef}"], held[sid].maneuver, d["t"], d[coef]))
+    return out
+
+
+def _held_out_from(residuals: dict, first_name: str, mask: dict | None = None) -> HeldOut:
+    """A :class:`HeldOut` of {coefficient: {subspace: (residual, sigma, maneuver, t)}}, over the samples of
+    ``mask`` ({coefficient: {subspace: bool array}}) where given; the series are the whole first maneuver."""
+    out, noise, series, count = {}, {}, {}, {}
+    for coef, parts in residuals.items():
         res, sig, first = [], [], []
-        for sid, (terms, b, _) in fixed_fits(aircraft, fit_histories, coef, extra).items():
-            if sid in held:
-                ss = held[sid]
-                e = np.asarray(ss.data[coef]) - design(terms, ss.data) @ b
-                res.append(e)
-                sig.append(np.asarray(ss.data[f"sigma_{coef}"]))
-                sel = np.asarray(ss.maneuver) == first_name
-                first.append(np.column_stack([np.asarray(ss.data["t"])[sel], e[sel]]))
-        out[coef] = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
-        noise[coef] = float(np.sqrt(np.mean(np.concatenate(sig) ** 2))) if sig else float("nan")
+        for sid, (e, s, man, t, _) in parts.items():
+            keep = mask[coef][sid] if mask is not None else np.ones(e.size, bool)
+            res.append(e[keep])
+            sig.append(s[keep])
+            sel = man == first_name
+            first.append(np.column_stack([t[sel], e[sel]]))
+        r, g = (np.concatenate(res), np.concatenate(sig)) if res else (np.zeros(0), np.zeros(0))
+        out[coef] = float(np.sqrt(np.mean(r**2))) if r.size else float("nan")
+        noise[coef] = float(np.sqrt(np.mean(g**2))) if g.size else float("nan")
+        count[coef] = int(r.size)
         if first:
             te = np.concatenate(first)
             te = te[np.argsort(te[:, 0])]
             series[coef] = (first_name, te[:, 0], te[:, 1])
-    return HeldOut(out, noise, series)
+    return HeldOut(out, noise, series, count)
+
+
+def equation_error(aircraft, fit_histories, eval_histories, coefficients, extra: tuple[str, ...] = ()) -> "HeldOut":
+    """RMS of the evaluation histories' coefficients minus the :func:`fixed_fits` of the fit histories, over
+    the evaluation samples that fall in fitted subspaces, per coefficient; and the first evaluation
+    maneuver's residual histories ``{coefficient: (maneuver, t, residual)}``."""
+    first_name = eval_histories[0].maneuver if eval_histories else ""
+    return _held_out_from({c: _equation_residuals(aircraft, fit_histories, eval_histories, c, extra)
+                           for c in coefficients}, first_name)
 
 
 class EngineGyro(_MassHypothesis):
@@ -499,6 +790,38 @@ class EngineGyro(_MassHypothesis):
     def mass_properties(self, aircraft, theta):
         H = np.add(aircraft.engine_angular_momentum, [float(theta[0]), 0.0, 0.0])
         return aircraft.replace(engine_angular_momentum=tuple(H.tolist()))
+
+
+class IxzError(_MassHypothesis):
+    """The product of inertia differs from the aircraft file's by ``dIxz`` [kg m^2].
+
+    Moments are estimated as ``I omega_dot + omega x (I omega)`` with the file's ``I`` (Eq. 2), so an Ixz
+    error (the true Ixz larger by dIxz) puts ``dIxz (r_dot + p q)`` into L, ``dIxz (r^2 - p^2)`` into M and
+    ``dIxz (p_dot - q r)`` into N.  The angular-acceleration parts follow the aerodynamic moments themselves: they are absorbed by Cl
+    and Cn derivatives rescaled by a few per cent and cannot be told from them (nor can Cl, Cn, whose
+    subspace fits show lack of fit at high alpha, be trusted to tell).  What only an inertia error
+    produces is the pitching moment quadratic in the lateral rates, ``dIxz (r^2 - p^2)``, which a
+    symmetric airframe's Cm (even in the lateral motion, but with no rate-squared terms in the model)
+    does not have: the hypothesis is tested and judged on Cm.  Bounds: the Ixz a rigid body with the
+    file's diagonal moments can have (Cauchy-Schwarz, as the aircraft file is checked).
+    """
+
+    name = "ixz-error"
+    description = "product of inertia Ixz differs from the aircraft file (pitching moment in r^2 - p^2)"
+    params = (("dIxz", "kg m^2", 30.0, -5000.0, 5000.0),)
+    affects = ("Cm",)
+
+    def mass_properties(self, aircraft, theta):
+        from .aircraft import Inertia
+
+        I = aircraft.inertia
+        return aircraft.replace(inertia=Inertia(I.Ixx, I.Iyy, I.Izz, I.Ixz + float(theta[0])))
+
+    def fit(self, ctx, start=None):
+        I = ctx.aircraft.inertia
+        limit = 0.999 * np.sqrt(max((I.Iyy + I.Izz - I.Ixx) / 2.0, 0.0) * max((I.Ixx + I.Iyy - I.Izz) / 2.0, 0.0))
+        self.params = (("dIxz", "kg m^2", 30.0, -limit - I.Ixz, limit - I.Ixz),)
+        return super().fit(ctx, start)
 
 
 class UnloggedInput(_MassHypothesis):
@@ -579,7 +902,8 @@ class UnloggedInput(_MassHypothesis):
 
 
 class SeparationLag(Hypothesis):
-    """Unsteady aerodynamics: the flow separation lags alpha (dynamic-stall hysteresis in lift).
+    """Unsteady aerodynamics: the flow separation lags alpha (dynamic-stall hysteresis in lift and pitching
+    moment).
 
     The separation point ``x`` (1 attached, 0 separated) follows Goman and Khrabrov's
     ``tau1 (c/V) x' + x = x0(alpha - tau2 (c/V) alpha_dot)``, ``x0 = (1 - tanh(a1 (alpha - alpha*))) / 2``,
@@ -587,16 +911,20 @@ class SeparationLag(Hypothesis):
     CL_de de``.  Fitted by nonlinear least squares to the smoothed CL of all modeled samples twice: with
     the lag (tau1, tau2 free) and without it (x = x0); the likelihood ratio of the two (Gaussian, variance
     unknown: ``n_eff ln(RSS_0 / RSS_1)``) tests the lag.  tau1, tau2 in units of c/V (the chord's transit
-    time).  Judged on the held-out maneuvers' CL.
+    time).  The pitching moment then follows the same separation point: ``Cm`` is fitted by linear least
+    squares on ``1, alpha, alpha^2, beta^2, q_hat, alpha_dot_hat, de`` and the separated share ``1 - x``
+    alone and times ``q_hat`` and ``de`` (the break at stall, the pitch damping and elevator power lost),
+    once with the static and once with the lagged ``x``, no parameter more for the lag.  Judged on the
+    held-out maneuvers' CL and Cm.
     """
 
     name = "separation-lag"
     layer = "modeling"
     augments_run = False
     changes_estimation = False
-    description = "flow separation lags alpha (dynamic-stall hysteresis in lift)"
+    description = "flow separation lags alpha (dynamic-stall hysteresis in lift and pitching moment)"
     params = (("tau1", "c/V", 3.0, 0.0, 80.0), ("tau2", "c/V", 1.0, 0.0, 30.0))
-    affects = ("CL",)
+    affects = ("CL", "Cm")
 
     # CL_alpha, alpha0, a1, alpha*, k_beta (alpha* + k_beta beta^2), CL_q, CL_de
     _START = np.array([5.0, np.radians(-2.0), 15.0, np.radians(14.0), 0.0, 5.0, 0.3])
@@ -610,15 +938,17 @@ class SeparationLag(Hypothesis):
             if n not in ctx.smoothed:
                 continue
             h = ctx.history(n)
-            d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "CL", "sigma_CZ")}
+            d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "alpha_dot_hat",
+                                               "CL", "sigma_CZ", "Cm", "sigma_Cm")}
             d["de"] = np.asarray(h["de"]) if "de" in h.data else np.zeros_like(d["t"])
             d["tc"] = ctx.aircraft.chord / np.maximum(d["V"], 1.0)
             out.append(d)
         return out
 
     @staticmethod
-    def _predict(p, tau, runs):
-        CLa, a0, a1, astar, kb, CLq, CLde = p
+    def _separation(p, tau, runs) -> list:
+        """The separation point of each run for the lift parameters ``p`` and the lag ``tau``."""
+        _, _, a1, astar, kb = p[:5]
         tau1, tau2 = tau
         out = []
         for d in runs:
@@ -632,8 +962,30 @@ class SeparationLag(Hypothesis):
                     x[k] = target[k] + (x[k - 1] - target[k]) * w[k - 1]
             else:
                 x = target
-            out.append(_kirchhoff(a, x, CLa, a0) + CLq * d["q_hat"] + CLde * d["de"])
-        return np.concatenate(out)
+            out.append(x)
+        return out
+
+    @classmethod
+    def _predict(cls, p, tau, runs):
+        CLa, a0, _, _, _, CLq, CLde = p
+        return np.concatenate([_kirchhoff(d["alpha"], x, CLa, a0) + CLq * d["q_hat"] + CLde * d["de"]
+                               for d, x in zip(runs, cls._separation(p, tau, runs))])
+
+    @classmethod
+    def _cm_design(cls, p, tau, runs) -> np.ndarray:
+        rows = []
+        for d, x in zip(runs, cls._separation(p, tau, runs)):
+            sep = 1.0 - x
+            a = d["alpha"]
+            rows.append(np.column_stack([np.ones_like(a), a, a * a, d["beta"] ** 2, d["q_hat"], d["alpha_dot_hat"],
+                                         d["de"], sep, sep * d["q_hat"], sep * d["de"]]))
+        return np.concatenate(rows)
+
+    @classmethod
+    def _cm_fit(cls, p, tau, runs) -> np.ndarray:
+        X = cls._cm_design(p, tau, runs)
+        w = 1.0 / np.concatenate([d["sigma_Cm"] for d in runs])
+        return np.linalg.lstsq(X * w[:, None], np.concatenate([d["Cm"] for d in runs]) * w, rcond=None)[0]
 
     def _solve(self, runs, with_lag: bool, start=None):
         from scipy.optimize import least_squares
@@ -671,7 +1023,8 @@ class SeparationLag(Hypothesis):
             se = np.sqrt(np.clip(np.diag(cov)[self._NP:], 0.0, None))
         except np.linalg.LinAlgError:
             se = np.full(2, np.nan)
-        self._fitted = (static.x, lagged.x)
+        self._fitted = (static.x, lagged.x, self._cm_fit(static.x, (0.0, 0.0), runs),
+                        self._cm_fit(lagged.x[:self._NP], lagged.x[self._NP:], runs))
         CLa, a0, a1, astar = lagged.x[:4]
         return HypothesisFit(self.name, ("tau1", "tau2"), ("c/V", "c/V"), lagged.x[self._NP:], se, float(lr),
                              float(stats.chi2.sf(lr, 2)), tau_ac, int(static.nfev + lagged.nfev),
@@ -679,22 +1032,25 @@ class SeparationLag(Hypothesis):
                              f"alpha* {np.degrees(astar):.1f} deg")
 
     def held_out(self, ctx, theta) -> HeldOut:
-        """CL of the evaluation maneuvers against the lift model fitted without (theta = 0) or with the lag."""
+        """CL and Cm of the evaluation maneuvers against the models fitted without (theta = 0) or with the
+        lag."""
         runs = self._samples(ctx, [m.name for m in ctx.eval_maneuvers])
-        static, lagged = getattr(self, "_fitted", (None, None))
-        if static is None:
+        if getattr(self, "_fitted", None) is None:
             self.fit(ctx)
-            static, lagged = self._fitted
-        if np.any(theta):
-            pred = self._predict(lagged[:self._NP], theta, runs)
-        else:
-            pred = self._predict(static, (0.0, 0.0), runs)
-        y = np.concatenate([d["CL"] for d in runs])
-        e = y - pred
-        sig = np.concatenate([d["sigma_CZ"] for d in runs])
+        static, lagged, cm_static, cm_lagged = self._fitted
+        p, tau, b = (lagged[:self._NP], theta, cm_lagged) if np.any(theta) else (static, (0.0, 0.0), cm_static)
+        model = {"CL": self._predict(p, tau, runs), "Cm": self._cm_design(p, tau, runs) @ b}
+        errors = {"CL": (np.concatenate([d["CL"] for d in runs]) - model["CL"],
+                         np.concatenate([d["sigma_CZ"] for d in runs])),
+                  "Cm": (np.concatenate([d["Cm"] for d in runs]) - model["Cm"],
+                         np.concatenate([d["sigma_Cm"] for d in runs]))}
         n0 = runs[0]["t"].size if runs else 0
-        series = {"CL": (ctx.eval_maneuvers[0].name, runs[0]["t"], e[:n0])} if runs else {}
-        return HeldOut({"CL": float(np.sqrt(np.mean(e**2)))}, {"CL": float(np.sqrt(np.mean(sig**2)))}, series)
+        first = ctx.eval_maneuvers[0].name if runs else ""
+        series = {c: (first, runs[0]["t"], e[:n0]) for c, (e, _) in errors.items()} if runs else {}
+        loops = {c: (first, runs[0]["alpha"], runs[0][c], model[c][:n0]) for c in model} if runs else {}
+        return HeldOut({c: float(np.sqrt(np.mean(e**2))) for c, (e, _) in errors.items()},
+                       {c: float(np.sqrt(np.mean(s**2))) for c, (_, s) in errors.items()}, series,
+                       {c: int(e.size) for c, (e, _) in errors.items()}, loops)
 
 
 def _x0(alpha, a1, astar):
@@ -712,7 +1068,8 @@ def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
 
 #: The library, in the order hypotheses are tried.
 LIBRARY: dict[str, type[Hypothesis]] = {
-    cls.name: cls for cls in (VaneLag, AccelLeverArm, EngineGyro, UnloggedInput, SeparationLag)
+    cls.name: cls
+    for cls in (VaneLag, AccelLeverArm, StructuralMode, EngineGyro, IxzError, UnloggedInput, SeparationLag)
 }
 
 

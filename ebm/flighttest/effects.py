@@ -14,8 +14,9 @@ the sensors or the mass properties without editing the simulator core:
     additive coefficient increments {``'CL'``, ``'CD'``, ``'CC'``, ``'Cl'``, ``'Cm'``, ``'Cn'``};
 ``body_force_moment(ctx, states)``
     extra body force [N] and moment about the centre of mass [N m];
-``sensor_signals(t, signals)``
-    the continuous sensor outputs before the presampling filter;
+``sensor_signals(t, signals, rng)``
+    the continuous sensor outputs before the presampling filter (``rng`` for an effect with a random
+    part, such as a structural mode excited by turbulence);
 ``extra_channels(t, truth, rng)``
     channels the log gains (e.g. a thrust channel the model does not use):
     ``{name: (values at the sample times, unit)}``, noise up to the effect.
@@ -24,7 +25,7 @@ Every hook has a no-op default.  All arrays of the dynamic hooks have a
 leading batch axis (one entry per maneuver simulated together).
 
 Effects here: ``separation-lag``, ``vane-lag``, ``accel-lever-arm``,
-``engine-gyro``, ``ixz-error``, ``cg-offset``.  Their default parameters are
+``engine-gyro``, ``ixz-error``, ``cg-offset``, ``thrust``, ``structural-mode``.  Their default parameters are
 moderate strengths.
 """
 from __future__ import annotations
@@ -102,7 +103,7 @@ class Effect:
     def body_force_moment(self, ctx: AeroContext, states: np.ndarray):
         return None
 
-    def sensor_signals(self, t: np.ndarray, signals: dict) -> dict:
+    def sensor_signals(self, t: np.ndarray, signals: dict, rng: np.random.Generator | None = None) -> dict:
         return signals
 
     def extra_channels(self, t: np.ndarray, truth: Mapping[str, np.ndarray], rng: np.random.Generator) -> dict:
@@ -153,7 +154,7 @@ class VaneLag(Effect):
     defaults = {"tau": 0.08}
     units = {"tau": "s"}
 
-    def sensor_signals(self, t, signals):
+    def sensor_signals(self, t, signals, rng=None):
         out = dict(signals)
         for k, v in signals.items():
             if is_vane(k):
@@ -260,9 +261,43 @@ class UnmodeledThrust(Effect):
         return {"thrust": (self.thrust(t) + rng.normal(0.0, 0.01 * self.params["T_max"], np.shape(t)), "N")}
 
 
+class StructuralMode(Effect):
+    """A lightly damped structural mode (wing bending) excited by turbulence, seen by the accelerometer.
+
+    The accelerometer's z reading gains the modal acceleration ``a(t)``: white noise through the
+    second-order band-pass ``2 zeta w s / (s^2 + 2 zeta w s + w^2)``, ``w = 2 pi f``, scaled to the RMS
+    ``rms`` [m/s^2], and ``x_share`` of it in x.  A rigid-body model cannot produce an oscillation at
+    ``f``; the filter partly absorbs it into the force states."""
+
+    name = "structural-mode"
+    acts_on = "sensors"
+    description = "a lightly damped structural mode (wing bending) in the accelerometers"
+    defaults = {"f": 3.2, "zeta": 0.04, "rms": 0.2, "x_share": 0.0}
+    units = {"f": "Hz", "zeta": "-", "rms": "m/s^2", "x_share": "-"}
+
+    def modal_acceleration(self, t, rng) -> np.ndarray:
+        z = self.params["zeta"]
+        dt = float(t[1] - t[0])
+        w = 2.0 / dt * np.tan(np.pi * self.params["f"] * dt)  # pre-warped: the digital peak lands on f
+        b, a, _ = signal.cont2discrete(([2.0 * z * w, 0.0], [1.0, 2.0 * z * w, w * w]), dt, method="bilinear")
+        n_settle = int(np.ceil(10.0 / (z * w * dt)))  # start the record with the mode already in its steady state
+        x = signal.lfilter(np.ravel(b), a, rng.normal(0.0, 1.0, t.size + n_settle))[n_settle:]
+        return x * (self.params["rms"] / max(float(np.std(x)), 1e-300))
+
+    def sensor_signals(self, t, signals, rng=None):
+        rng = rng if rng is not None else np.random.default_rng(0)
+        a = self.modal_acceleration(np.asarray(t, float), rng)
+        out = dict(signals)
+        out["az"] = signals["az"] + a
+        if self.params["x_share"]:
+            out["ax"] = signals["ax"] + self.params["x_share"] * a
+        return out
+
+
 #: Effects by name.
 EFFECTS: dict[str, type[Effect]] = {
-    cls.name: cls for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset, UnmodeledThrust)
+    cls.name: cls
+    for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset, UnmodeledThrust, StructuralMode)
 }
 
 

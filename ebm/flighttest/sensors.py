@@ -207,7 +207,7 @@ def sense(hist, true_aircraft: Aircraft, file_aircraft: Aircraft, calibration, m
         raise ValueError(f"simulation rate must be a multiple of the {model.sample_rate_hz} Hz sample rate")
     sig = true_signals(hist, true_aircraft, calibration, model)
     for e in effects:
-        sig = e.sensor_signals(t_sim, sig)
+        sig = e.sensor_signals(t_sim, sig, rng)
     if model.presample_cutoff_hz is not None:
         sig = {k: presample_filter(t_sim, v, model.presample_cutoff_hz) for k, v in sig.items()}
     idx = np.arange(0, t_sim.size, step)

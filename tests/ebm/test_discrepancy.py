@@ -70,3 +70,44 @@ def test_pooled_improvement_counts_the_mismatch_beyond_the_noise():
     assert pooled_improvement({"a": 1.0}, {"a": 0.9}, sig) == 0.0  # nothing beyond the noise to remove
     assert pooled_improvement({"a": 1.0}, {"a": 2.0}, sig) < 0
     assert pooled_improvement({"a": 2.0}, {"a": 3.0}, sig) < 0
+
+
+def test_held_out_sets_pool_by_their_sample_counts():
+    """Two held-out sets of 100 and 300 samples with RMS 1 and 2: the pooled RMS is sqrt((100 + 1200) / 400)."""
+    from ebm.diagnosis import _pool
+    from ebm.hypotheses import HeldOut
+
+    a = HeldOut({"Cm": 1.0}, {"Cm": 0.5}, count={"Cm": 100})
+    b = HeldOut({"Cm": 2.0}, {"Cm": 1.0}, count={"Cm": 300})
+    empty = HeldOut({"Cm": float("nan")}, {"Cm": float("nan")}, count={"Cm": 0})
+    rms, noise = _pool([a, b, empty])
+    assert abs(rms["Cm"] - np.sqrt(1300 / 400)) < 1e-12
+    assert abs(noise["Cm"] - np.sqrt((25 + 300) / 400)) < 1e-12
+
+
+def test_the_sparse_search_names_the_term_a_fit_lacks():
+    """A roll moment with a cubic roll damping, Cl = -0.1 beta - 0.4 p_hat + 40 p_hat^3 + noise, fitted with
+    the default candidates (no cube): lack of fit; the search of its residual puts p_hat^3 first, with the
+    coefficient 40 within 10 %, and leaves the residual at the noise."""
+    from types import SimpleNamespace
+
+    from ebm.diagnosis import residual_structure
+    from ebm.discrepancy import Evidence
+    from ebm.regression import stepwise
+
+    rng = np.random.default_rng(2)
+    n = 600
+    d = {"alpha": rng.uniform(0.05, 0.1, n), "beta": rng.uniform(-0.1, 0.1, n), "p_hat": rng.uniform(-0.12, 0.12, n),
+         "q_hat": rng.normal(0, 0.01, n), "r_hat": rng.normal(0, 0.01, n), "alpha_dot_hat": rng.normal(0, 0.01, n),
+         "da": rng.normal(0, 0.05, n)}
+    d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
+    d["sigma_Cl"] = np.full(n, 0.001)
+    fit = stepwise("C3", "Cl", d, controls=("da",))
+    assert fit.lack_of_fit > 2.0
+    result = SimpleNamespace(model=SimpleNamespace(fits={("C3", "Cl"): fit}),
+                             subspaces={"C3": SimpleNamespace(data=d)})
+    found = residual_structure(result, Evidence("modeling", "lack-of-fit", fit.lack_of_fit, 0.0, "", subspaces=("C3",),
+                                                channels=("Cl",)))
+    name, value, F = found.terms[0]
+    assert name == "p_hat*p_hat*p_hat" and abs(value - 40.0) < 4.0, found
+    assert found.lack_of_fit_after < 1.3 and found.lack_of_fit_before == fit.lack_of_fit

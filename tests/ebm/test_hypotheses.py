@@ -106,5 +106,122 @@ def test_flow_separation_lag_is_recovered_from_the_stalls_and_absent_where_there
             assert "alpha* 1" in fit.message
             before, after = H.held_out(ctx, np.zeros(2)), H.held_out(ctx, fit.values)
             assert before.rms["CL"] > 4 * before.noise["CL"] and after.rms["CL"] < 1.3 * before.noise["CL"]
+            # the pitching moment follows the same lagged separation point: the stall's Cm error shrinks too
+            assert after.rms["Cm"] < 0.8 * before.rms["Cm"], (before, after)
         else:
             assert tau1 < 1.0 and tau2 < 1.0 and fit.p_value > 1e-3, fit
+
+
+def test_an_ixz_error_changes_the_recomputed_moments_by_eulers_product_of_inertia_terms(clean):
+    """Euler's equations (e.g. Stevens & Lewis, Eq. 1.7-12): L = Ixx p' - Ixz (r' + p q) + (Izz - Iyy) q r,
+    M = Iyy q' + (Ixx - Izz) p r + Ixz (p^2 - r^2), N = Izz r' - Ixz (p' - q r) + (Iyy - Ixx) p q; so an Ixz
+    larger by d changes Cl by -d (r' + p q) / (qbar S b), Cm by d (p^2 - r^2) / (qbar S c), Cn by
+    -d (p' - q r) / (qbar S b)."""
+    from ebm.aircraft import Inertia
+    from ebm.dynamics import DynamicsParams, f
+
+    ac = clean.aircraft
+    sh = estimate(clean.maneuvers[2].log, ac, tuning_for(ac))
+    base = coefficient_history(sh, ac)
+    d = 40.0
+    I = ac.inertia
+    changed = coefficient_history(sh, ac, ac.replace(inertia=Inertia(I.Ixx, I.Iyy, I.Izz, I.Ixz + d)))
+    p, q, r = sh.x[:, sh.layout.RATES].T
+    pd, _, rd = f(0.0, sh.x, None, DynamicsParams.from_aircraft(ac, sh.layout))[:, sh.layout.RATES].T
+    qS = base["qbar"] * ac.wing_area
+    assert np.allclose(changed["Cm"] - base["Cm"], d * (p * p - r * r) / (qS * ac.chord), rtol=1e-9, atol=1e-12)
+    assert np.allclose(changed["Cl"] - base["Cl"], -d * (rd + p * q) / (qS * ac.span), rtol=1e-9, atol=1e-12)
+    assert np.allclose(changed["Cn"] - base["Cn"], -d * (pd - q * r) / (qS * ac.span), rtol=1e-9, atol=1e-12)
+
+
+def test_an_ixz_error_is_recovered_from_the_pitching_moment_and_absent_where_there_is_none(default_run):
+    """The default campaign with the true Ixz 150 kg m^2 above the file's: dIxz comes back within 25 % and
+    significant; on the default campaign itself the hypothesis finds nothing significant."""
+    from ebm.hypotheses import IxzError
+
+    wrong = simulate_campaign(seed=0, effects=[make_effect("ixz-error", dIxz=150.0)])
+    for smoothed, truth in ((_smoothed(wrong), 150.0), ({sh.name: sh for sh in default_run.smoothed}, None)):
+        mans = [smoothed[n].maneuver for n in smoothed if n != "05-stall-1"]
+        fit = IxzError().fit(Context(default_run.aircraft, mans, [], smoothed))
+        value = fit.parameters()["dIxz"]["value"]
+        if truth:
+            assert abs(value - truth) < 0.25 * truth and fit.p_value < 1e-6, fit
+        else:
+            assert abs(value) < 60.0 and fit.p_value > 1e-3, fit
+
+
+def test_the_structural_mode_effect_has_the_spectrum_the_hypothesis_assumes():
+    """The simulator's modal acceleration (white noise through a discretised band-pass, scaled to its RMS)
+    has the RMS asked for, and its Welch spectrum (scipy) matches the hypothesis' analytic S_m(f): the power
+    within 0.15 Hz of the peak within 10 %, on each flank within 15 %, the peak within 0.05 Hz."""
+    from scipy import signal
+
+    from ebm.hypotheses import StructuralMode
+
+    e = make_effect("structural-mode", f=3.2, zeta=0.04, rms=0.2)
+    fs = 100.0  # the simulator's rate
+    t = np.arange(400_000) / fs
+    a = e.modal_acceleration(t, np.random.default_rng(1))
+    assert abs(np.std(a) - 0.2) < 1e-9
+    freq, P = signal.welch(a, fs=fs, nperseg=8192)
+    Sm, Sn = StructuralMode.spectra(freq, (3.2, 0.04, 0.2), 0.0, fs)
+    assert Sn == 0.0
+    near = np.abs(freq - 3.2) < 0.15
+    assert abs(P[near].sum() / Sm[near].sum() - 1.0) < 0.1, (P[near].sum(), Sm[near].sum())
+    for side in (freq < 3.2, freq > 3.2):  # each flank of the peak (the damping)
+        sel = near & side
+        assert abs(P[sel].sum() / Sm[sel].sum() - 1.0) < 0.15, (P[sel].sum(), Sm[sel].sum())
+    assert abs(freq[np.argmax(P)] - 3.2) < 0.05
+
+
+def test_the_mode_removal_is_the_wiener_filter_of_its_spectrum(clean):
+    """The augmentation removes the mode from az by the Wiener filter S_n / (S_n + S_m): on a record of a
+    0.2 m/s^2 mode plus white noise the error left, (filtered - noise), has the Wiener mean square
+    int S_m S_n / (S_m + S_n) df (scipy.integrate.quad), within 10 %, about a tenth of the mode's."""
+    import dataclasses
+
+    from scipy import integrate
+
+    from ebm.hypotheses import StructuralMode
+
+    fs, n, sigma = 20.0, 40_000, clean.aircraft.sensors.accelerometer_sigma
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(4)
+    # made as the simulator makes it, at 100 Hz, and sampled at 20 Hz
+    mode = make_effect("structural-mode", f=3.2, zeta=0.04, rms=0.2).modal_acceleration(np.arange(5 * n) / 100.0, rng)[::5]
+    noise = rng.normal(0.0, sigma, n)
+    m = dataclasses.replace(clean.maneuvers[0].log, t=t, channels={"az": mode + noise})
+    theta = (3.2, 0.04, 0.2)
+    _, (out,) = StructuralMode().apply(clean.aircraft, [m], theta)
+    left = float(np.mean((out["az"] - noise) ** 2))
+
+    def wiener_mse(f):
+        Sm, Sn = StructuralMode.spectra(np.array([f]), theta, sigma, fs)
+        return float(Sm[0] * Sn / (Sm[0] + Sn))
+
+    expected = integrate.quad(wiener_mse, 0.0, fs / 2.0, points=[3.2], limit=200)[0]
+    assert abs(left / expected - 1.0) < 0.1, (left, expected)
+    assert left < 0.15 * 0.2**2
+
+
+def test_a_structural_mode_is_recovered_from_the_accelerometer_and_absent_where_there_is_none(default_run):
+    """A 3.2 Hz, 4 %-damped mode of 0.2 m/s^2 RMS in az of the default campaign, fitted on the 15 maneuvers
+    not held out: frequency within 2 %, damping within 25 %, RMS within 20 % of the recorded 0.185 (the
+    presampling filter passes 0.92 of it), significant; the held-out stall's CZ equation error drops.  The
+    default campaign (no mode) gives nothing significant."""
+    from ebm.hypotheses import StructuralMode
+
+    moded = simulate_campaign(seed=0, effects=[make_effect("structural-mode", f=3.2, zeta=0.04, rms=0.2)])
+    for smoothed, truth in ((_smoothed(moded), True), ({sh.name: sh for sh in default_run.smoothed}, False)):
+        fit_m = [smoothed[n].maneuver for n in smoothed if n != "05-stall-1"]
+        ctx = Context(default_run.aircraft, fit_m, [smoothed["05-stall-1"].maneuver], smoothed, fit_m)
+        H = StructuralMode()
+        fit = H.fit(ctx)
+        fn, zeta, rms = fit.values
+        if truth:
+            assert abs(fn - 3.2) < 0.02 * 3.2 and abs(zeta - 0.04) < 0.25 * 0.04 and abs(rms - 0.185) < 0.037, fit
+            assert fit.p_value < 1e-6
+            before, after = H.judge(ctx, fit.values)
+            assert after.rms["CZ"] < 0.8 * before.rms["CZ"], (before, after)
+        else:
+            assert fit.p_value > 1e-3, fit
