@@ -3,8 +3,11 @@
 * **Estimation** (the filter's innovations, per maneuver and channel): the
   bias of the normalised innovation ``nu / sigma`` (a z statistic on the
   effective number of samples), its whiteness (Ljung-Box Q over
-  ``lags`` lags, chi-square), and the time windows where the windowed NIS
-  leaves its chi-square bound.
+  ``lags`` lags, chi-square), the time windows where the windowed NIS
+  leaves its chi-square bound, and the flight variable or unused log channel
+  the innovations correlate with most (``kind`` 'correlation': a signal the
+  model should have used; Bartlett's variance of a correlation between two
+  autocorrelated series, ``(1 + 2 sum_k rho_x,k rho_y,k) / n``).
 * **Modeling** (the equation-error residuals of the per-subspace fits): the
   lack of fit of each fit (:mod:`ebm.regression`), with the subspaces.
 * **Output** (the validation flights): per maneuver and channel the Theil
@@ -118,6 +121,54 @@ class LocateConfig:
     window_seconds: float = 1.0
     min_window_seconds: float = 1.0
     output_theil: float = 0.35
+    #: a correlation is reported when significant and at least this large
+    min_correlation: float = 0.3
+    correlation_lags: int = 50
+
+
+#: flight variables of a coefficient history the innovations are tested against
+_SIGNALS = ("alpha", "beta", "V", "p_hat", "q_hat", "r_hat", "alpha_dot_hat")
+
+
+def _correlations(result, config: LocateConfig) -> list[Evidence]:
+    """Per maneuver and channel, the signal (flight variable, control, or a log channel the model does not
+    use) most correlated with the normalised innovations, where significant and at least
+    ``min_correlation``."""
+    from .maneuver import channel_quantity
+
+    histories = {h.maneuver: h for h in getattr(result, "histories", ())}
+    found = []
+    for sh in list(result.smoothed) + list(result.diverged):
+        signals = {}
+        h = histories.get(sh.name)
+        if h is not None:
+            signals.update({k: np.asarray(h[k], float) for k in _SIGNALS + tuple(result.aircraft.controls)
+                            if k in h.data})
+        m = sh.maneuver
+        for c in m.channels:
+            if channel_quantity(c, result.aircraft.controls) is None:  # a channel the model does not use
+                signals[f"log channel '{c}'"] = np.asarray(m[c], float)
+        rho_s = {k: _autocorrelation(v, config.correlation_lags) for k, v in signals.items() if np.nanstd(v) > 0}
+        for ch, z in normalised_innovations(sh).items():
+            rho_z = _autocorrelation(z, config.correlation_lags)
+            best = None
+            for k, rs in rho_s.items():
+                v = signals[k]
+                ok = np.isfinite(z) & np.isfinite(v)
+                n = int(ok.sum())
+                if n < 50:
+                    continue
+                r = float(np.corrcoef(z[ok], v[ok])[0, 1])
+                n_eff = n / max(1.0 + 2.0 * float(np.sum(rho_z * rs)), 1.0)
+                p = float(2 * stats.norm.sf(abs(r) * np.sqrt(n_eff)))
+                if abs(r) >= config.min_correlation and p < config.significance and (best is None or p < best[2]):
+                    best = (k, r, p, n_eff)
+            if best is not None:
+                k, r, p, n_eff = best
+                found.append(Evidence("estimation", "correlation", r, p,
+                                      f"{sh.name}: {ch} innovations follow {k} (r = {r:+.2f} on {n_eff:.0f} "
+                                      f"effective samples)", (sh.name,), (ch,)))
+    return found
 
 
 def locate(result, config: LocateConfig = LocateConfig()) -> list[Evidence]:
@@ -154,6 +205,7 @@ def locate(result, config: LocateConfig = LocateConfig()) -> list[Evidence]:
                 found.append(Evidence("estimation", "nis-window", worst, p,
                                       f"{sh.name}: {ch} innovations {worst:.1f} x their predicted variance "
                                       f"from {a:.1f} to {b:.1f} s", (sh.name,), (ch,), windows=((sh.name, a, b),)))
+    found += _correlations(result, config)
     for (sid, coef), fit in result.model.fits.items():
         if fit.status == "fitted" and not fit.adequate:
             ratio = fit.lack_of_fit

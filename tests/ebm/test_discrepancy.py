@@ -111,3 +111,39 @@ def test_the_sparse_search_names_the_term_a_fit_lacks():
     name, value, F = found.terms[0]
     assert name == "p_hat*p_hat*p_hat" and abs(value - 40.0) < 4.0, found
     assert found.lack_of_fit_after < 1.3 and found.lack_of_fit_before == fit.lack_of_fit
+
+
+def test_innovations_that_follow_an_unused_log_channel_are_located_and_independent_ones_are_not():
+    """ax innovations that carry a thrust channel the model does not use are located as a correlation
+    with that channel; a second channel, as strongly autocorrelated but independent, is not (Bartlett's
+    variance of the correlation of two autocorrelated series keeps it from passing for evidence)."""
+    from types import SimpleNamespace
+
+    from ebm.builtin_aircraft import builtin_aircraft
+    from ebm.discrepancy import LocateConfig, _correlations
+    from ebm.maneuver import Maneuver
+
+    ac = builtin_aircraft("schweizer-2-32")
+    rng = np.random.default_rng(5)
+    n = 600
+    t = np.arange(n) * 0.05
+
+    def ar1(phi):
+        x = np.zeros(n)
+        e = rng.normal(size=n)
+        for k in range(1, n):
+            x[k] = phi * x[k - 1] + e[k]
+        return x / x.std()
+
+    flagged = {"thrust": 0, "flap": 0}
+    for _ in range(20):
+        thrust, flap = ar1(0.97), ar1(0.97)
+        m = Maneuver("m", t, {"thrust": thrust, "flap": flap}, {"thrust": "N", "flap": ""})
+        innov = np.column_stack([0.6 * thrust + rng.normal(size=n), rng.normal(size=n)])
+        sh = SimpleNamespace(name="m", maneuver=m, channels=("ax", "ay"), innovation=innov,
+                             innovation_sigma=np.ones((n, 2)))
+        found = _correlations(SimpleNamespace(smoothed=[sh], diverged=[], histories=(), aircraft=ac), LocateConfig())
+        for e in found:
+            assert e.channels == ("ax",), e
+            flagged["thrust" if "'thrust'" in e.description else "flap"] += 1
+    assert flagged["thrust"] == 20 and flagged["flap"] == 0, flagged
