@@ -4,8 +4,10 @@ the effect, its rank, the parameter error against the truth and the held-out imp
 
     .venv/bin/python benchmarks/diagnosis_matrix.py [--seeds 0 1 2] [--effects vane-lag ...] [--out FILE.md]
 
-Writes a markdown table (default benchmarks/diagnosis_matrix.md) and prints it.  About 2 minutes per cell on
-a 2-core machine.  Effects the library has no hypothesis for yet are run too and reported as such.
+Writes the markdown page (default benchmarks/diagnosis_matrix.md: one effect, two at once, none, with the
+fitted parameters) and prints its summary; ``--json ROWS.jsonl`` also keeps the rows, ``--render ROWS.jsonl``
+remakes the page from them (cells run in several processes append to one file).  About 2-4 minutes per cell
+on a 2-core machine.  Effects the library has no hypothesis for are run too and reported as such.
 """
 from __future__ import annotations
 
@@ -102,6 +104,76 @@ def table(rows) -> str:
     return "\n".join(out)
 
 
+def render(rows, when: str = "") -> tuple[str, str]:
+    """The matrix page (markdown) and its summary lines from the rows of :func:`cell`."""
+    order = ["vane-lag", "accel-lever-arm", "structural-mode", "engine-gyro", "ixz-error", "thrust", "separation-lag"]
+    one = sorted([r for r in rows if r["effect"] in order], key=lambda r: (order.index(r["effect"]), r["seed"]))
+    two = sorted([r for r in rows if "+" in r["effect"]], key=lambda r: r["seed"])
+    none = sorted([r for r in rows if r["effect"] == "none"], key=lambda r: r["seed"])
+    def fitted(r):
+        return ", ".join(f"{k} {v:.4g}" for k, v in r.get("fitted", {}).items())
+    found = sum(r.get("found", False) for r in one)
+    within = sum(r.get("error", 9) <= 0.25 for r in one)
+    imp30 = sum(r.get("improvement", 0) >= 0.30 for r in one)
+    errs = [r["error"] for r in one]; imps = [r["improvement"] for r in one]
+    both = sum(r.get("found", False) for r in two)
+    quiet = sum(not r["claimed"] for r in none)
+    secs = [r["seconds"] for r in rows]
+    summary = (f"- One effect: {found} of {len(one)} found at rank 1 and claimed; parameters within 25 % in {within} of {len(one)} "
+               f"(errors {100*min(errs):.0f}-{100*max(errs):.0f} %); held-out improvement at least 30 % in {imp30} of {len(one)} "
+               f"({100*min(imps):.0f}-{100*max(imps):.0f} %).\n"
+               f"- Vane lag and separation lag at once: both claimed in {both} of {len(two)} seeds.\n"
+               f"- No effect: nothing claimed in {quiet} of {len(none)} seeds.\n"
+               f"- {min(secs)/60:.1f}-{max(secs)/60:.1f} min per campaign (two at a time on 2 cores).")
+    md = f"""# Diagnosis matrix
+
+`benchmarks/diagnosis_matrix.py` on the default Schweizer 2-32 campaign (16 maneuvers, `05-stall-1` held out),
+each effect at its default strength (`ebm simulate --help` lists them), measured on the 2-core
+development machine ({when}), two cells at a time, so the seconds are slower than one cell alone.
+The rows are also in `diagnosis_matrix.jsonl` (`--render` remakes this page from them).
+
+- *top finding names it*: the rank-1 finding is the hypothesis that stands for the effect, and it is claimed;
+- *parameter error*: the largest |fitted - true| / |true| over the effect's parameters. For the lever arm it
+  is the relative error of the offset vector (dx, dy, dz). For thrust it is |(kX, kZ, kM) - (1, 0, 0)|, the
+  force per newton of the logged thrust. For the structural mode, `rms` is compared with the parameter
+  before the 6.5 Hz presampling filter, which passes 0.92 of it (docs/diagnosis.md);
+- *held-out improvement*: the share of the held-out mismatch beyond the assumed noise that the augmentation
+  removes (`ebm.diagnosis.pooled_improvement`; mass properties and unlogged input include a 4-fold
+  cross-validation over the modeled maneuvers);
+- *claimed*: every effect claimed.
+
+{summary}
+
+`cg-offset` is not in the table: there is no hypothesis for it (docs/diagnosis.md says why).
+
+## One effect
+
+Command: `--effects vane-lag accel-lever-arm structural-mode engine-gyro ixz-error thrust separation-lag --seeds 0 1 2`
+
+{table(one)}
+
+Fitted parameters (truth: vane-lag tau 0.08 s; lever arm (0.5, 0, 0.3) m; structural mode 3.2 Hz, 0.04, 0.2 m/s^2;
+H 1200 kg m^2/s; dIxz 150 kg m^2; thrust kX 1; separation lag tau1 15, tau2 4 c/V):
+
+| effect | seed | fitted |
+|---|---|---|
+""" + "\n".join(f"| {r['effect']} | {r['seed']} | {fitted(r)} |" for r in one) + f"""
+
+## Two effects at once
+
+Command: `--effects vane-lag+separation-lag --seeds 0 1 2`
+
+{table(two)}
+
+## No effect (ten seeds)
+
+Command: `--effects none --seeds 0 1 2 3 4 5 6 7 8 9`
+
+{table(none)}
+"""
+    return md, summary
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -109,7 +181,15 @@ def main(argv=None) -> int:
                     help=f"effects to inject (known: {', '.join(EFFECTS)}; 'none' for the null case)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("diagnosis_matrix.md")))
     ap.add_argument("--json", help="also append each row as a JSON line to this file")
+    ap.add_argument("--render", metavar="ROWS.jsonl", help="only remake the page from rows written by --json")
+    ap.add_argument("--when", default=time.strftime("%Y-%m-%d"), help="the date the rows were measured")
     args = ap.parse_args(argv)
+    if args.render:
+        rows = [json.loads(line) for line in Path(args.render).read_text().splitlines() if line.strip()]
+        md, summary = render(rows, args.when)
+        Path(args.out).write_text(md)
+        print(summary)
+        return 0
     rows = []
     for name in args.effects:
         for seed in args.seeds:
@@ -118,10 +198,9 @@ def main(argv=None) -> int:
             if args.json:
                 with open(args.json, "a") as fh:
                     fh.write(json.dumps(rows[-1]) + "\n")
-    text = (f"# Diagnosis matrix\n\nDefault Schweizer 2-32 campaign (16 maneuvers), 05-stall-1 held out, effects at "
-            f"their default strength; seeds {', '.join(map(str, args.seeds))}.\n\n" + table(rows) + "\n")
-    Path(args.out).write_text(text)
-    print("\n" + text)
+    md, summary = render(rows, args.when)
+    Path(args.out).write_text(md)
+    print("\n" + summary)
     return 0
 
 
