@@ -25,7 +25,7 @@ Every hook has a no-op default.  All arrays of the dynamic hooks have a
 leading batch axis (one entry per maneuver simulated together).
 
 Effects here: ``separation-lag``, ``vane-lag``, ``accel-lever-arm``,
-``engine-gyro``, ``ixz-error``, ``cg-offset``, ``thrust``, ``structural-mode``.  Their default parameters are
+``engine-gyro``, ``ixz-error``, ``cg-offset``, ``thrust``, ``structural-mode``, ``spoiler``.  Their default parameters are
 moderate strengths.
 """
 from __future__ import annotations
@@ -294,10 +294,33 @@ class StructuralMode(Effect):
         return out
 
 
+class Spoiler(Effect):
+    """An airbrake the log does not record, opened in steps: from ``start`` [s] for ``duration`` [s] every
+    ``period`` [s], it adds ``dCL``, ``dCD`` and ``dCm`` while open.  No log channel follows it (the
+    library has no hypothesis for steps without a channel yet)."""
+
+    name = "spoiler"
+    acts_on = "aerodynamics"
+    description = "an unlogged airbrake opened in steps (lift, drag and pitching moment increments)"
+    defaults = {"dCL": -0.12, "dCD": 0.04, "dCm": -0.015, "start": 5.0, "duration": 4.0, "period": 12.0}
+    units = {"dCL": "-", "dCD": "-", "dCm": "-", "start": "s", "duration": "s", "period": "s"}
+
+    def open_at(self, t) -> np.ndarray:
+        """1 where the airbrake is open at the times ``t`` [s], else 0."""
+        t = np.asarray(t, float)
+        p = self.params
+        return ((t >= p["start"]) & (np.mod(t - p["start"], p["period"]) < p["duration"])).astype(float)
+
+    def aero_increment(self, ctx, states):
+        s = self.open_at(ctx.t) * np.ones_like(ctx.alpha)
+        return {"CL": self.params["dCL"] * s, "CD": self.params["dCD"] * s, "Cm": self.params["dCm"] * s}
+
+
 #: Effects by name.
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls
-    for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset, UnmodeledThrust, StructuralMode)
+    for cls in (SeparationLag, VaneLag, AccelLeverArm, EngineGyro, IxzError, CgOffset, UnmodeledThrust, StructuralMode,
+                Spoiler)
 }
 
 

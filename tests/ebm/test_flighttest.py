@@ -413,3 +413,29 @@ def test_effects_can_add_log_channels():
     log = c.maneuvers[0].log
     assert log.extra_channels == ("thrust",) and log.units["thrust"] == "N"
     assert abs(log["thrust"].mean() - 50.0) < 1.0 and np.array_equal(c.maneuvers[0].truth["thrust"], log["thrust"])
+
+
+def test_an_unlogged_spoiler_steps_the_coefficients_and_the_recorded_drag():
+    """The airbrake opening at 5 s (dCL -0.12, dCD 0.04, dCm -0.015), against the same flight without it
+    (same seed, same noise): the logs are identical before it opens and carry no channel for it; at the
+    instant it opens the true CL and CD jump by the increments (same state); the recorded ax changes by
+    qbar S / m (-dCD cos(alpha) + dCL sin(alpha)) (wind to body axes) within 20 % over 0.3-0.6 s after."""
+    from ebm.flighttest import simulate_campaign
+
+    kw = dict(n_maneuvers=1, maneuver_seconds=8.0, seed=3)
+    clean = simulate_campaign(**kw).maneuvers[0]
+    braked = simulate_campaign(**kw, effects=[make_effect("spoiler", dCL=-0.12, dCD=0.04, dCm=-0.015,
+                                                          start=5.0)]).maneuvers[0]
+    t = clean.log.t
+    assert np.array_equal(clean.log["ax"][t < 4.9], braked.log["ax"][t < 4.9])
+    assert set(braked.log.channels) == set(clean.log.channels)
+    k = int(np.searchsorted(t, 5.0))
+    for c, inc in (("CL", -0.12), ("CD", 0.04)):  # (Cm also takes Cm_alphadot's share of the lift step at once)
+        jump = braked.truth[c][k] - clean.truth[c][k]
+        assert abs(jump - inc) < 0.05 * abs(inc), (c, jump)
+    ac = builtin_aircraft()
+    sel = (t > 5.3) & (t < 5.6)
+    a, qS_m = clean.truth["alpha"][sel], clean.truth["qbar"][sel] * ac.wing_area / ac.mass
+    want = float(np.mean(qS_m * (-0.04 * np.cos(a) - 0.12 * np.sin(a))))
+    got = float(np.mean((braked.log["ax"] - clean.log["ax"])[sel]))
+    assert abs(got / want - 1.0) < 0.2, (got, want)
