@@ -266,6 +266,14 @@ def _vector3(source: str, value: Any, key: str) -> tuple[float, float, float]:
     return tuple(_number(source, v, f"{key}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
 
 
+def ixz_limit(I: Inertia) -> float:
+    """The largest |Ixz| [kg m^2] a rigid body with these diagonal moments can have: Cauchy-Schwarz on
+    ``int x^2 dm`` and ``int z^2 dm``, both from the diagonal."""
+    x2 = max((I.Iyy + I.Izz - I.Ixx) / 2.0, 0.0)
+    z2 = max((I.Ixx + I.Iyy - I.Izz) / 2.0, 0.0)
+    return math.sqrt(x2 * z2)
+
+
 def _check_inertia(source: str, I: Inertia) -> None:
     rel = 1e-6  # tolerance for rounding in published values
     A, B, C, E = I.Ixx, I.Iyy, I.Izz, I.Ixz
@@ -284,13 +292,11 @@ def _check_inertia(source: str, I: Inertia) -> None:
                 f"{source}: inertia.{rhs_name} = {rhs!r}: violates the triangle inequality of a rigid body "
                 f"({lhs_names[0]} + {lhs_names[1]} = {lhs:.6g} must be >= {rhs_name} = {rhs:.6g} kg m^2)"
             )
-    # integral x^2 dm and z^2 dm from the diagonal; Cauchy-Schwarz bounds the product of inertia
-    x2 = max((B + C - A) / 2.0, 0.0)
-    z2 = max((A + B - C) / 2.0, 0.0)
-    if E * E > x2 * z2 * (1 + rel) + 1e-12:
+    limit = ixz_limit(I)
+    if E * E > limit * limit * (1 + rel) + 1e-12:
         raise AircraftError(
             f"{source}: inertia.Ixz = {E!r}: too large for the diagonal moments "
-            f"(|Ixz| must be <= sqrt(int x^2 dm * int z^2 dm) = {math.sqrt(x2 * z2):.6g} kg m^2)"
+            f"(|Ixz| must be <= sqrt(int x^2 dm * int z^2 dm) = {limit:.6g} kg m^2)"
         )
 
 

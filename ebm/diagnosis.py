@@ -24,18 +24,17 @@ For a :class:`~ebm.pipeline.RunResult`:
    coefficients that no claimed hypothesis acts on are reported as
    **unexplained**; for the coefficients among them a sparse search over a
    term library (every regressor, their pairwise products and squares, the
-   cubes of the angles and lateral rates; :func:`residual_structure`) fits the regression
-   residual by stepwise partial F-tests and shows the best few terms: the
+   cubes of the angles and lateral rates; :func:`residual_structure`)
+   fits the regression residual by stepwise partial F-tests and shows the best few terms: the
    structure the model lacks, for the analyst to name.
 """
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
-
-import itertools
 
 from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
 from .hypotheses import LIBRARY, Context, HypothesisFit, affected, make_hypothesis
@@ -291,11 +290,11 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
     if H.layer == "estimation":
         pool = [sh for sh in everything if sh.name not in state.holdout]
         held = [sh for sh in everything if sh.name in state.holdout]
-        ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
-        fit_set = ranked[:config.max_fit_maneuvers]
-        rest = ranked[config.max_fit_maneuvers:]
         if H.fit_all:
             fit_set, rest = (pool, []) if held else (pool[:-config.max_eval_maneuvers], pool[-config.max_eval_maneuvers:])
+        else:
+            ranked = sorted(pool, key=lambda sh: -_score(sh, H.affects))
+            fit_set, rest = ranked[:config.max_fit_maneuvers], ranked[config.max_fit_maneuvers:]
     else:
         held = [sh for sh in state.smoothed if sh.name in state.holdout]
         fit_set, rest = modeled, []

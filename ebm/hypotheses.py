@@ -73,8 +73,9 @@ from .measurements import h, measurement_model
 from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
-__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "StructuralMode", "EngineGyro",
-           "IxzError", "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected", "explaining", "Context"]
+__all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "StructuralMode",
+           "EngineGyro", "IxzError", "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected",
+           "explaining", "Context"]
 
 
 def affected(channel: str, affects) -> bool:
@@ -514,7 +515,9 @@ class StructuralMode(_FilterHypothesis):
             offsets = np.arange(-half, half + d / 2, d)
             W = np.exp(-2j * np.pi * np.outer(offsets, np.arange(v.size)) / fs) @ w
             K = np.abs(W) ** 2 / (fs * float(w @ w))
-            out.append({"f": freq[sel], "I": I[sel], "fs": fs, "offsets": offsets, "K": K * d})
+            # records of one length share their smeared mode spectrum (key "grid")
+            out.append({"f": freq[sel], "I": I[sel], "fs": fs, "offsets": offsets, "K": K * d,
+                        "grid": (float(freq[sel][0]), int(sel.sum()), fs, offsets.size)})
         return out
 
     def _whittle(self, recs, theta, floors, f0):
@@ -524,15 +527,14 @@ class StructuralMode(_FilterHypothesis):
         if getattr(self, "_mode_cache", (None,))[0] != key:
             grids = {}
             for rec in recs:
-                g = (rec["f"][0], rec["f"].size, rec["fs"], rec["offsets"].size)
-                if g not in grids:
+                if rec["grid"] not in grids:
                     Sm, _ = self.spectra(rec["f"][:, None] - rec["offsets"][None, :], theta, 0.0, rec["fs"])
-                    grids[g] = Sm @ rec["K"]
+                    grids[rec["grid"]] = Sm @ rec["K"]
             self._mode_cache = (key, grids)
         grids = self._mode_cache[1]
         total = 0.0
         for rec, (c0, c1) in zip(recs, floors):
-            mode = grids[(rec["f"][0], rec["f"].size, rec["fs"], rec["offsets"].size)]
+            mode = grids[rec["grid"]]
             E = np.maximum(mode + c0 + c1 * (rec["f"] - f0), 1e-12 * float(np.median(rec["I"])) + 1e-300)
             total += float(np.sum(np.log(E) + rec["I"] / E))
         return total
@@ -746,7 +748,7 @@ def _equation_residuals(aircraft, fit_histories, eval_histories, coef, extra=(),
 
 
 def _held_out_from(residuals: dict, first_name: str, mask: dict | None = None) -> HeldOut:
-    """A :class:`HeldOut` of {coefficient: {subspace: (residual, sigma, maneuver, t)}}, over the samples of
+    """A :class:`HeldOut` of {coefficient: {subspace: (residual, sigma, maneuver, t, value)}}, over the samples of
     ``mask`` ({coefficient: {subspace: bool array}}) where given; the series are the whole first maneuver."""
     out, noise, series, count = {}, {}, {}, {}
     for coef, parts in residuals.items():
@@ -797,8 +799,8 @@ class IxzError(_MassHypothesis):
 
     Moments are estimated as ``I omega_dot + omega x (I omega)`` with the file's ``I`` (Eq. 2), so an Ixz
     error (the true Ixz larger by dIxz) puts ``dIxz (r_dot + p q)`` into L, ``dIxz (r^2 - p^2)`` into M and
-    ``dIxz (p_dot - q r)`` into N.  The angular-acceleration parts follow the aerodynamic moments themselves: they are absorbed by Cl
-    and Cn derivatives rescaled by a few per cent and cannot be told from them (nor can Cl, Cn, whose
+    ``dIxz (p_dot - q r)`` into N.  The angular-acceleration parts follow the aerodynamic moments
+    themselves: they are absorbed by Cl and Cn derivatives rescaled by a few per cent and cannot be told from them (nor can Cl, Cn, whose
     subspace fits show lack of fit at high alpha, be trusted to tell).  What only an inertia error
     produces is the pitching moment quadratic in the lateral rates, ``dIxz (r^2 - p^2)``, which a
     symmetric airframe's Cm (even in the lateral motion, but with no rate-squared terms in the model)
@@ -818,8 +820,10 @@ class IxzError(_MassHypothesis):
         return aircraft.replace(inertia=Inertia(I.Ixx, I.Iyy, I.Izz, I.Ixz + float(theta[0])))
 
     def fit(self, ctx, start=None):
+        from .aircraft import ixz_limit
+
         I = ctx.aircraft.inertia
-        limit = 0.999 * np.sqrt(max((I.Iyy + I.Izz - I.Ixx) / 2.0, 0.0) * max((I.Ixx + I.Iyy - I.Izz) / 2.0, 0.0))
+        limit = 0.999 * ixz_limit(I)
         self.params = (("dIxz", "kg m^2", 30.0, -limit - I.Ixz, limit - I.Ixz),)
         return super().fit(ctx, start)
 
