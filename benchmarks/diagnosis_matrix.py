@@ -106,7 +106,8 @@ def table(rows) -> str:
 
 def render(rows, when: str = "") -> tuple[str, str]:
     """The matrix page (markdown) and its summary lines from the rows of :func:`cell`."""
-    order = ["vane-lag", "accel-lever-arm", "structural-mode", "engine-gyro", "ixz-error", "thrust", "separation-lag"]
+    order = ["vane-lag", "accel-lever-arm", "structural-mode", "engine-gyro", "ixz-error", "thrust", "spoiler",
+             "separation-lag"]
     one = sorted([r for r in rows if r["effect"] in order], key=lambda r: (order.index(r["effect"]), r["seed"]))
     two = sorted([r for r in rows if "+" in r["effect"]], key=lambda r: r["seed"])
     none = sorted([r for r in rows if r["effect"] == "none"], key=lambda r: r["seed"])
@@ -138,7 +139,7 @@ The rows are also in `diagnosis_matrix.jsonl` (`--render` remakes this page from
   force per newton of the logged thrust. For the structural mode, `rms` is compared with the parameter
   before the 6.5 Hz presampling filter, which passes 0.92 of it (docs/diagnosis.md);
 - *held-out improvement*: the share of the held-out mismatch beyond the assumed noise that the augmentation
-  removes (`ebm.diagnosis.pooled_improvement`; mass properties and unlogged input include a 4-fold
+  removes (`ebm.diagnosis.pooled_improvement`; mass properties, unlogged and step inputs include a 4-fold
   cross-validation over the modeled maneuvers);
 - *claimed*: every effect claimed.
 
@@ -148,12 +149,13 @@ The rows are also in `diagnosis_matrix.jsonl` (`--render` remakes this page from
 
 ## One effect
 
-Command: `--effects vane-lag accel-lever-arm structural-mode engine-gyro ixz-error thrust separation-lag --seeds 0 1 2`
+Command: `--effects vane-lag accel-lever-arm structural-mode engine-gyro ixz-error thrust spoiler separation-lag --seeds 0 1 2`
 
 {table(one)}
 
 Fitted parameters (truth: vane-lag tau 0.08 s; lever arm (0.5, 0, 0.3) m; structural mode 3.2 Hz, 0.04, 0.2 m/s^2;
-H 1200 kg m^2/s; dIxz 150 kg m^2; thrust kX 1; separation lag tau1 15, tau2 4 c/V):
+H 1200 kg m^2/s; dIxz 150 kg m^2; thrust kX 1; spoiler dCL -0.12, dCD 0.04, dCm -0.015 while open, 5-9 s and
+17-21 s of each maneuver; separation lag tau1 15, tau2 4 c/V):
 
 | effect | seed | fitted |
 |---|---|---|

@@ -81,6 +81,9 @@ The run is repeated from its inputs; then:
      ixz-error         a product of inertia off the file's (dIxz [kg m^2])
      unlogged-input    a force/moment following a log channel the model does
                        not use, e.g. an undeclared thrust (kX kZ kM per unit)
+     step-input        an input no channel records, switched in steps (a
+                       spoiler, airbrake, flap): dCL dCD dCm while deployed,
+                       and the deployment windows of each maneuver
      separation-lag    dynamic-stall hysteresis in lift and pitching moment
                        (tau1 tau2 [c/V])
 3. claim an effect only when the test is significant (p < 0.001) and the

@@ -28,7 +28,7 @@ from .atmosphere import density
 from .dynamics import DynamicsParams, coefficients_from_specific, f, specific_moments_from_rates
 from .frozen import FrozenMap
 
-__all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "COEFFICIENTS", "LATERAL_ODD"]
+__all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "wind_to_body", "COEFFICIENTS", "LATERAL_ODD"]
 
 #: The six body-axis coefficients.
 COEFFICIENTS: tuple[str, ...] = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
@@ -39,7 +39,7 @@ LATERAL_ODD: tuple[str, ...] = ("beta", "beta_vane", "p_hat", "r_hat", "da", "dr
 def body_to_wind(CX, CY, CZ, alpha, beta):
     """Wind-axis lift, drag and side-force coefficients ``(CL, CD, CC)`` of body-axis ``CX, CY, CZ``.
 
-    Inverse of :func:`ebm.flighttest.aero.wind_to_body`: ``(-CD, CC, -CL) = C_wb (CX, CY, CZ)``,
+    Inverse of :func:`wind_to_body`: ``(-CD, CC, -CL) = C_wb (CX, CY, CZ)``,
     wind axes rotated from body by alpha about y, then beta about z.
     """
     ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
@@ -47,6 +47,19 @@ def body_to_wind(CX, CY, CZ, alpha, beta):
     yw = -CX * ca * sb + CY * cb - CZ * sa * sb
     zw = -CX * sa + CZ * ca
     return -zw, -xw, yw
+
+
+def wind_to_body(CL, CD, CC, alpha, beta):
+    """Body-axis force coefficients from wind-axis lift, drag and side force.
+
+    ``F_b = C_bw (-D, C, -L)`` with the wind axes rotated from body by alpha
+    about y then beta about z (the transpose of :func:`body_to_wind`).
+    """
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    CX = -CD * ca * cb - CC * ca * sb + CL * sa
+    CY = -CD * sb + CC * cb
+    CZ = -CD * sa * cb - CC * sa * sb - CL * ca
+    return CX, CY, CZ
 
 
 @dataclass(frozen=True)

@@ -90,12 +90,13 @@ class Finding:
         return {
             "effect": self.effect, "rank": self.rank, "claimed": self.claimed, "layer": self.layer,
             "description": self.description, "detail": self.fit.message, "parameters": self.fit.parameters(),
-            "likelihood_ratio": self.fit.lr, "p_value": self.fit.p_value, "dof": len(self.fit.names),
+            "likelihood_ratio": self.fit.lr, "p_value": self.fit.p_value, "dof": self.fit.dof,
             "autocorrelation_factor": self.fit.tau, "evaluations": self.fit.evaluations,
             "fit_maneuvers": list(self.fit_maneuvers), "held_out_maneuvers": list(self.eval_maneuvers),
             "held_out_rms": {ch: {"before": self.before[ch], "after": self.after.get(ch), "noise": self.noise.get(ch)}
                              for ch in self.before},
             "improvement": self.improvement, "tested_given": list(self.given),
+            **({"setup": self.fit.setup} if self.fit.setup else {}),
             "cross_validation_folds": self.folds,
             "evidence": [e.to_dict() for e in self.evidence],
             **({} if LIBRARY[self.effect].augments_run else {
@@ -205,7 +206,7 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
     tested = [_test(LIBRARY[name](), state, located, config, progress) for name in config.hypotheses]
     accepted: list[Finding] = []
     while tested:
-        tested.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(len(f.fit.names), 1)))
+        tested.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(f.fit.dof, 1)))
         if not tested[0].claimed:
             break
         best = tested.pop(0)

@@ -219,13 +219,16 @@ def diagnosis_figures(diagnosis, top: int = 3) -> dict:
                 for m, a, b in e.windows:
                     if m == man and ch in e.channels:
                         ax.axvspan(a, b, color="0.85", zorder=0)
+            for a, b in f.fit.setup.get("schedule", {}).get(man, ()):  # a step input's inferred deployments
+                ax.axvspan(a, b, color="tab:orange", alpha=0.15, zorder=0)
             unit = "-" if f.layer == "modeling" else "SI"
             what = "equation error" if f.layer == "modeling" else "innovation"
             ax.set_ylabel(f"{ch} {what} [{unit}]", fontsize=8)
             ax.grid(alpha=0.3)
         axes[0, 0].legend(fontsize=7)
+        shaded = "located windows" + (", orange: inferred deployed" if f.fit.setup.get("schedule") else "")
         axes[0, 0].set_title(f"{f.effect} ({'claimed' if f.claimed else 'not claimed'}): held-out {man}; "
-                             f"shaded: located windows", fontsize=9)
+                             f"shaded: {shaded}", fontsize=9)
         axes[-1, 0].set_xlabel("t [s]")
         fig.tight_layout()
         figs[f"diagnosis-{f.effect}"] = fig

@@ -35,7 +35,7 @@ such effect" (``tau`` corrects for autocorrelated residuals,
 
 ``theta_hat`` and its covariance come from a quadratic response surface of
 ``J`` around the estimate (up to ``max_iterations`` Newton steps inside a
-trust region of four steps), the covariance being ``tau`` times the inverse
+trust region of ``trust_steps`` steps), the covariance being ``tau`` times the inverse
 Hessian.
 
 Each hypothesis is judged on held-out maneuvers by :meth:`Hypothesis.judge`
@@ -64,7 +64,7 @@ import numpy as np
 from scipy import stats
 
 from .aircraft import Aircraft
-from .coefficients import coefficient_history
+from .coefficients import body_to_wind, coefficient_history, wind_to_body
 from .discrepancy import effective_factor, normalised_innovations
 from .estimation import EstimationError, estimate, tuning_for
 from .frozen import FrozenMap
@@ -74,7 +74,7 @@ from .regression import Term, design
 from .subspaces import SubspaceGrid, partition
 
 __all__ = ["Hypothesis", "HypothesisFit", "LIBRARY", "filter_nll", "VaneLag", "AccelLeverArm", "StructuralMode",
-           "EngineGyro", "IxzError", "UnloggedInput", "SeparationLag", "make_hypothesis", "advance", "affected",
+           "EngineGyro", "IxzError", "UnloggedInput", "StepInput", "SeparationLag", "make_hypothesis", "advance", "affected",
            "explaining", "Context"]
 
 
@@ -112,6 +112,13 @@ class HypothesisFit:
     message: str = ""
     #: keyword arguments that set the hypothesis up as it was fitted (the channel of an unlogged input)
     setup: dict = field(default_factory=dict)
+    #: degrees of freedom the fit spent beyond its named parameters (the change points of a step input)
+    extra_dof: int = 0
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of the likelihood-ratio test: the parameters and what else was fitted."""
+        return len(self.names) + self.extra_dof
 
     def parameters(self) -> dict:
         return {n: {"value": float(v), "se": float(s), "unit": u}
@@ -153,6 +160,8 @@ class Hypothesis:
     #: estimation hypotheses judged on the equation error of these coefficients instead of the channels
     coefficients: tuple[str, ...] = ()
     max_iterations: int = 5
+    #: the trust region of a Newton step, in parameter steps (a criterion known to be quadratic takes a larger one)
+    trust_steps: float = 4.0
     #: folds of a cross-validation by maneuver over the modeled maneuvers, beside the held-out ones (0: none)
     cv_folds: int = 0
     #: an estimation hypothesis fitted on every maneuver not held out (not only the most affected few)
@@ -211,7 +220,7 @@ class Hypothesis:
                 w = np.array([-1.0])
             if np.all(w > 0):
                 delta = -np.linalg.solve(Hm, g)
-                delta = np.clip(delta, -4 * step, 4 * step)  # trust region of four steps
+                delta = np.clip(delta, -self.trust_steps * step, self.trust_steps * step)  # trust region
                 new = np.clip(base + delta, lo, hi)
             else:  # not convex here: move to the best point seen
                 new = np.array(min(cache, key=cache.get))
@@ -905,6 +914,320 @@ class UnloggedInput(_MassHypothesis):
         return best[0]
 
 
+def switching_states(cost: np.ndarray, penalty: float) -> np.ndarray:
+    """The 0/1 sequence ``s`` that minimises ``sum_t cost[t, s_t] + penalty * (number of switches)``, for
+    ``cost`` of shape (n, 2): the Viterbi path of a two-state chain whose every switch costs ``penalty``."""
+    cost = np.asarray(cost, float)
+    n = cost.shape[0]
+    s = np.zeros(n, int)
+    if n == 0:
+        return s
+    came_across = np.zeros((n, 2), bool)  # whether state j at sample k was reached by a switch
+    V = cost[0].copy()
+    for k in range(1, n):
+        across = V[::-1] + penalty
+        came_across[k] = across < V
+        V = np.minimum(V, across) + cost[k]
+    s[-1] = int(np.argmin(V))
+    for k in range(n - 1, 0, -1):
+        s[k - 1] = 1 - s[k] if came_across[k, s[k]] else s[k]
+    return s
+
+
+def windows_of(t: np.ndarray, s: np.ndarray) -> tuple[tuple[float, float], ...]:
+    """The intervals ``[on, off)`` [s] where the 0/1 sequence ``s`` at the times ``t`` is 1 (``off`` one
+    sample interval past the end where it stays 1 to the last sample)."""
+    t, s = np.asarray(t, float), np.asarray(s, int)
+    if t.size == 0:
+        return ()
+    edges = np.diff(np.concatenate([[0], s, [0]]))
+    ons, offs = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    dt = float(t[-1] - t[-2]) if t.size > 1 else 0.0
+    end = np.append(t, t[-1] + dt)
+    return tuple((float(end[a]), float(end[b])) for a, b in zip(ons, offs))
+
+
+def _indicator(t, windows) -> np.ndarray:
+    """1 at the times ``t`` [s] inside one of the intervals ``[on, off)`` of ``windows``, else 0."""
+    t = np.asarray(t, float)
+    s = np.zeros(t.size)
+    for on, off in windows:
+        s[(t >= on) & (t < off)] = 1.0
+    return s
+
+
+class StepInput(_MassHypothesis):
+    """An input no log channel records, switched in steps: a spoiler, airbrake or flap deployed and retracted
+    (the other kind of unlogged input beside :class:`UnloggedInput`, which follows a channel).
+
+    While deployed (``s(t) = 1``) it adds the wind-axis increments ``dCL``, ``dCD`` and ``dCm``; in body
+    axes ``(dCX, dCY, dCZ) = C_bw (-dCD, 0, -dCL)`` at each sample's alpha and beta
+    (:func:`ebm.coefficients.wind_to_body`).  The schedule ``s(t)`` of each maneuver is a change-point
+    estimate: given the increments and the fixed-design subspace fits, the 0/1 sequence minimising the
+    squared equation error of CX, CZ and Cm (each in units of its residuals' robust spread, the lack of
+    fit included) plus a cost per switch of ``tau ln n`` (``n`` samples, ``tau`` the residuals'
+    autocorrelation factor: by chance the residuals line up with the increments over some window for a
+    gain of about ``tau ln n`` / 2 per switch), solved exactly by dynamic programming
+    (:func:`switching_states`).  Increments (solved exactly, :meth:`_increments`) and schedules are
+    estimated in turn, starting from the largest mean shift in any fitted maneuver's residuals; "deployed"
+    is the state with more drag.  While the subspace fits still absorb the steps not yet found, the
+    residuals' spread is inflated by them and the clearer deployments must be found first: the switch
+    cost rises through ``continuation`` (shares of ``tau ln n``) to its full value, which decides the
+    final schedules.  Each switch counts two degrees of freedom in the likelihood-ratio test (a change
+    point's likelihood ratio is heavier-tailed than chi-square with one, Hinkley 1970).  Because the lack
+    of fit exceeds the smoother's sigma the test is significant on almost any campaign: the held-out
+    judgement decides.
+
+    A held-out maneuver's schedule is not known, so it is judged channel by channel: each coefficient's
+    schedule is inferred from the *other two* with the fitted increments, and its error is compared before
+    and after where that schedule says deployed (and the increment exceeds half the coefficient's noise).
+    The augmented run adds the schedules as the log channel ``step_input`` [-] and fits it as a regressor.
+    """
+
+    name = "step-input"
+    explains = ("spoiler",)
+    changes_estimation = False
+    description = "an unlogged input switched in steps (spoiler, airbrake, flap): lift, drag, pitching moment"
+    affects = ("CX", "CZ", "Cm")
+    params = (("dCL", "-", 0.005, -2.0, 2.0), ("dCD", "-", 0.002, -1.0, 1.0), ("dCm", "-", 0.001, -0.5, 0.5))
+    #: J is quadratic in the increments for given schedules: the Newton step is exact, let it go far
+    trust_steps = 100.0
+    #: the log channel the augmented run carries the schedules in
+    channel = "step_input"
+    max_rounds = 6
+    #: the switch cost's share of ``tau ln n`` in successive searches (each up to ``max_rounds`` rounds)
+    continuation = (0.1, 0.3, 1.0)
+    #: segments shorter than this [s] are not searched for a first mean shift
+    min_seconds = 1.0
+
+    def __init__(self, schedule: dict | None = None):
+        self.schedule = {n: tuple((float(a), float(b)) for a, b in ws) for n, ws in (schedule or {}).items()}
+
+    def deployed(self, name: str, t) -> np.ndarray:
+        """``s(t)``: 1 where maneuver ``name`` has the input deployed at the times ``t`` [s], else 0."""
+        return _indicator(t, self.schedule.get(name, ()))
+
+    @staticmethod
+    def increments(theta, alpha, beta) -> dict:
+        """The coefficient increments while deployed at the samples' ``alpha``, ``beta`` [rad]."""
+        dCL, dCD, dCm = (float(v) for v in theta)
+        one = np.ones(np.shape(alpha))
+        dCX, dCY, dCZ = wind_to_body(dCL * one, dCD * one, 0.0 * one, alpha, beta)
+        return {"CX": dCX, "CY": dCY, "CZ": dCZ, "Cm": dCm * one, "CL": dCL * one, "CD": dCD * one}
+
+    def mass_properties(self, aircraft, theta):
+        return aircraft
+
+    def histories(self, ctx, theta, names):
+        out = []
+        for n in names:
+            if n not in ctx.smoothed:
+                continue
+            h = ctx.history(n)
+            s = self.deployed(n, h["t"])
+            if not (np.any(theta) and s.any()):
+                out.append(h)
+                continue
+            data = dict(h.data)
+            for c, d in self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"])).items():
+                if c in data:
+                    data[c] = np.asarray(data[c]) - d * s
+            out.append(dataclasses.replace(h, data=FrozenMap(data)))
+        return out
+
+    def apply(self, aircraft, maneuvers, theta):
+        out = []
+        for m in maneuvers:
+            if self.channel in m:
+                raise ValueError(f"{m.name}: the log already has a channel '{self.channel}'")
+            out.append(dataclasses.replace(m, channels={**m.channels, self.channel: self.deployed(m.name, m.t)},
+                                           units={**m.units, self.channel: "-"}))
+        return aircraft, out
+
+    def run_options(self) -> dict:
+        return {"inputs": (self.channel,)}
+
+    def _increments(self, ctx, names) -> np.ndarray:
+        """The increments that minimise the criterion for the current schedules, solved directly: per subspace
+        and coefficient the fixed design is projected out of the data and of the deployed samples' unit
+        increments, whose normal equations are summed over subspaces (the profile likelihood, exact
+        because the coefficients are linear in the increments)."""
+        hs = []
+        for hist in self.histories(ctx, np.zeros(3), names):
+            data = dict(hist.data)
+            data["_deployed"] = self.deployed(hist.maneuver, hist["t"])
+            hs.append(dataclasses.replace(hist, data=FrozenMap(data)))
+        G, g = np.zeros((3, 3)), np.zeros(3)
+        for c in self.affects:
+            for terms, _, ss in self._fixed_fits(ctx, hs, c).values():
+                d = ss.data
+                w = 1.0 / np.asarray(d[f"sigma_{c}"])
+                Q = np.linalg.qr(design(terms, d) * w[:, None])[0]
+                unit = [self.increments(e, np.asarray(d["alpha"]), np.asarray(d["beta"]))[c] for e in np.eye(3)]
+                A = np.column_stack(unit) * (np.asarray(d["_deployed"]) * w)[:, None]
+                z = np.asarray(d[c]) * w
+                A, z = A - Q @ (Q.T @ A), z - Q @ (Q.T @ z)
+                G += A.T @ A
+                g += A.T @ z
+        return np.linalg.lstsq(G, g, rcond=None)[0]
+
+    # --- the schedules -------------------------------------------------------------------------------
+
+    def _on_grid(self, ctx, fit_h, eval_h, interpolate_only=False) -> dict:
+        """{maneuver: (t, {coef: residual}, {coef: sigma})} of ``eval_h`` against the fixed fits of
+        ``fit_h``, on each maneuver's own time grid (NaN where no fit covers the sample)."""
+        out = {h.maneuver: (np.asarray(h["t"]), {}, {}) for h in eval_h}
+        for c in self.affects:
+            for e, sg, man, t, _ in _equation_residuals(ctx.aircraft, fit_h, eval_h, c, (), interpolate_only).values():
+                for n in np.unique(man):
+                    T, R, S = out[n]
+                    sel = man == n
+                    idx = np.searchsorted(T, t[sel])
+                    R.setdefault(c, np.full(T.size, np.nan))[idx] = e[sel]
+                    S.setdefault(c, np.full(T.size, np.nan))[idx] = sg[sel]
+        return out
+
+    def _spread(self, grid: dict) -> tuple[dict, float]:
+        """Per coefficient the residuals' robust spread (1.4826 median |r|), and their autocorrelation factor."""
+        scale, taus = {}, []
+        for c in self.affects:
+            r = np.concatenate([R[c] for _, R, _ in grid.values() if c in R] or [np.zeros(0)])
+            r = r[np.isfinite(r)]
+            scale[c] = max(1.4826 * float(np.median(np.abs(r))), 1e-12) if r.size else 1.0
+            for _, R, _ in grid.values():
+                if c in R and np.isfinite(R[c]).sum() > 40:
+                    taus.append(effective_factor(R[c][np.isfinite(R[c])] / scale[c]))
+        return scale, float(np.median(taus)) if taus else 1.0
+
+    def _infer(self, ctx, name, grid, theta, scale, tau, channels=None) -> tuple[tuple[float, float], ...]:
+        """The deployment windows of maneuver ``name`` given the increments ``theta`` (from ``channels``)."""
+        t, R, _ = grid[name]
+        h = ctx.history(name)
+        inc = self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"]))
+        chans = [c for c in (channels or self.affects) if c in R]
+        # the level the retracted state sits at: while the subspace fits still absorb part of the steps,
+        # their constants put it off zero (first guess: the median, the input being retracted most of the time)
+        level = {c: float(np.nanmedian(R[c])) for c in chans}
+        s = np.zeros(t.size, int)
+        for _ in range(3):
+            cost = np.zeros((t.size, 2))
+            for c in chans:
+                ok = np.isfinite(R[c])
+                e = R[c][ok] - level[c]
+                cost[ok, 0] += 0.5 * (e / scale[c]) ** 2
+                cost[ok, 1] += 0.5 * ((e - inc[c][ok]) / scale[c]) ** 2
+            s = switching_states(cost, tau * np.log(max(t.size, 2)))
+            level = {c: float(np.nanmean(R[c] - inc[c] * s)) for c in chans}
+        return windows_of(t, s)
+
+    def _first_shift(self, ctx, grid, scale):
+        """Increments from the largest mean shift (two-segment CUSUM) of any maneuver's residuals, with the
+        sign that adds drag; None when no maneuver has residuals in every coefficient."""
+        best = None
+        for name, (t, R, _) in grid.items():
+            if not all(c in R for c in self.affects):
+                continue
+            Z = np.column_stack([R[c] / scale[c] for c in self.affects])
+            ok = np.all(np.isfinite(Z), axis=1)
+            Z, tk = Z[ok], t[ok]
+            n = len(Z)
+            m = int(np.searchsorted(tk, tk[0] + self.min_seconds)) if n else 0
+            if n < 2 * m + 2 or m < 1:
+                continue
+            cs = np.cumsum(Z, axis=0)
+            k = np.arange(m, n - m)
+            before, after = cs[k - 1] / k[:, None], (cs[-1] - cs[k - 1]) / (n - k)[:, None]
+            stat = k * (n - k) / n * np.sum((after - before) ** 2, axis=1)
+            i = int(np.argmax(stat))
+            if best is None or stat[i] > best[0]:
+                h = ctx.history(name)
+                a = float(np.mean(np.asarray(h["alpha"])[ok]))
+                jump = (after[i] - before[i]) * np.array([scale[c] for c in self.affects])
+                best = (stat[i], jump, a)
+        if best is None:
+            return None
+        dCX, dCZ, dCm = best[1]
+        dCL, dCD, _ = body_to_wind(dCX, 0.0, dCZ, best[2], 0.0)
+        theta = np.array([dCL, dCD, dCm])
+        return theta if dCD >= 0 else -theta
+
+    def fit(self, ctx, start=None):
+        fit_names = [m.name for m in ctx.fit_maneuvers if m.name in ctx.smoothed]
+        zero = np.zeros(3)
+        raw = self.histories(ctx, zero, fit_names)
+        theta = None if start is None else np.asarray(start, float)
+        # from a start (a cross-validation fold), the schedules it came with are the first guess
+        self.schedule, found = ({} if start is None else self.schedule), None
+        for share in self.continuation:
+            for _ in range(self.max_rounds):
+                grid = self._on_grid(ctx, self.histories(ctx, zero if theta is None else theta, fit_names), raw)
+                scale, tau = self._spread(grid)
+                if theta is None:
+                    theta = self._first_shift(ctx, grid, scale)
+                    if theta is None:
+                        break
+                schedule = {n: w for n in fit_names if (w := self._infer(ctx, n, grid, theta, scale, share * tau))}
+                if found is not None and schedule == self.schedule:
+                    break
+                self.schedule = schedule
+                if not schedule:
+                    break
+                theta, found = self._increments(ctx, fit_names), True
+        if found is None or not self.schedule:
+            self.schedule = {}
+            return HypothesisFit(self.name, tuple(p[0] for p in self.params), tuple(p[1] for p in self.params),
+                                 zero, np.full(3, np.nan), 0.0, 1.0, 1.0, 0, "no step found in the residuals")
+        found = Hypothesis.fit(self, ctx, start=theta)  # the likelihood ratio and standard errors
+        theta = found.values
+        switches = 2 * sum(len(w) for w in self.schedule.values())
+        # the schedules of the other maneuvers (held out, or left out of this fit) from the final increments
+        every = [n for n in ctx.smoothed if n not in self.schedule]
+        if every:
+            grid = self._on_grid(ctx, self.histories(ctx, theta, fit_names), self.histories(ctx, zero, every))
+            for n in every:
+                if w := self._infer(ctx, n, grid, theta, scale, tau):
+                    self.schedule[n] = w
+        deployed = sum(b - a for n in fit_names for a, b in self.schedule.get(n, ()))
+        dof = len(self.params) + 2 * switches
+        message = (f"{switches // 2} deployments in {sum(1 for n in fit_names if n in self.schedule)} of "
+                   f"{len(fit_names)} maneuvers, {deployed / max(switches // 2, 1):.1f} s each on average")
+        return dataclasses.replace(found, p_value=float(stats.chi2.sf(found.lr, dof)), extra_dof=2 * switches,
+                                   message=message, setup={"schedule": {n: [list(w) for w in ws]
+                                                                        for n, ws in self.schedule.items()}})
+
+    def judge(self, ctx, theta):
+        """Each coefficient before and after over the held-out samples that its schedule inferred from the
+        other two coefficients says deployed, where the increment exceeds ``signature_threshold`` times its
+        noise and the reference fit interpolates (the class docstring)."""
+        eval_names = [m.name for m in ctx.eval_maneuvers if m.name in ctx.smoothed]
+        fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
+        zero = np.zeros(3)
+        raw = self.histories(ctx, zero, eval_names)
+        fits_0, fits_1 = self.histories(ctx, zero, fit_names), self.histories(ctx, theta, fit_names)
+        scale, tau = self._spread(self._on_grid(ctx, fits_1, fits_1))
+        every = self._on_grid(ctx, fits_1, raw)
+        before, after = self._on_grid(ctx, fits_0, raw, True), self._on_grid(ctx, fits_1, raw, True)
+        r0, r1, mask = {}, {}, {}
+        for c in self.affects:
+            r0[c], r1[c], mask[c] = {}, {}, {}
+            others = tuple(x for x in self.affects if x != c)
+            for n in eval_names:
+                t, R0, S = before[n]
+                R1 = after[n][1]
+                if c not in R0 or c not in R1:
+                    continue
+                h = ctx.history(n)
+                s = _indicator(t, self._infer(ctx, n, every, theta, scale, tau, others))
+                d = self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"]))[c] * s
+                ok = np.isfinite(R0[c]) & np.isfinite(R1[c])
+                man = np.full(t.size, n, dtype=object)
+                r0[c][n] = (R0[c][ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
+                r1[c][n] = (R1[c][ok] - d[ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
+                mask[c][n] = np.abs(d[ok]) > self.signature_threshold * S[c][ok]
+        first = self._first(ctx)
+        return _held_out_from(r0, first, mask), _held_out_from(r1, first, mask)
+
+
 class SeparationLag(Hypothesis):
     """Unsteady aerodynamics: the flow separation lags alpha (dynamic-stall hysteresis in lift and pitching
     moment).
@@ -1073,7 +1396,8 @@ def make_hypothesis(name: str, fit: HypothesisFit | None = None) -> Hypothesis:
 #: The library, in the order hypotheses are tried.
 LIBRARY: dict[str, type[Hypothesis]] = {
     cls.name: cls
-    for cls in (VaneLag, AccelLeverArm, StructuralMode, EngineGyro, IxzError, UnloggedInput, SeparationLag)
+    for cls in (VaneLag, AccelLeverArm, StructuralMode, EngineGyro, IxzError, UnloggedInput, StepInput,
+                SeparationLag)
 }
 
 

@@ -52,6 +52,8 @@ from math import radians
 
 import numpy as np
 
+from ..coefficients import wind_to_body
+
 __all__ = ["SeparatedFlowAero", "AeroCoefficients", "schweizer_2_32_aero", "navion_aero", "TRUTH_AERO", "wind_to_body"]
 
 
@@ -219,19 +221,6 @@ class SeparatedFlowAero:
             + self.Cn_da * da + self.Cn_dr * dr
         )
         return AeroCoefficients(CL=CL, CD=CD, CC=CC, Cl=Cl, Cm=Cm, Cn=Cn, x=x, alpha=alpha, beta=beta)
-
-
-def wind_to_body(CL, CD, CC, alpha, beta):
-    """Body-axis force coefficients from wind-axis lift, drag and side force.
-
-    ``F_b = C_bw (-D, C, -L)`` with the wind axes rotated from body by alpha
-    about y then beta about z.
-    """
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    CX = -CD * ca * cb - CC * ca * sb + CL * sa
-    CY = -CD * sb + CC * cb
-    CZ = -CD * sa * cb - CC * sa * sb - CL * ca
-    return CX, CY, CZ
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from ebm.coefficients import body_to_wind, coefficient_history
-from ebm.flighttest.aero import wind_to_body
+from ebm.coefficients import body_to_wind, coefficient_history, wind_to_body
 from ebm.model import AeroModel, ModelError
 from ebm.regression import Fit, Term, TermFit
 from ebm.subspaces import SubspaceGrid, fold
@@ -18,6 +17,14 @@ def test_body_to_wind_inverts_wind_to_body():
     CL, CD, CC, a, b = rng.normal(size=5), rng.uniform(0, 0.5, 5), rng.normal(size=5), rng.uniform(-0.3, 0.9, 5), rng.uniform(-0.5, 0.5, 5)
     back = body_to_wind(*wind_to_body(CL, CD, CC, a, b), a, b)
     assert np.allclose(back, (CL, CD, CC), atol=1e-14)
+    # against scipy's rotations: the wind axes are the body axes turned by -alpha about y, then beta about
+    # the new z (x_w = (cos a cos b, sin b, sin a cos b) in body axes); the force is (-CD, CC, -CL) in them
+    from scipy.spatial.transform import Rotation
+
+    for k in range(5):
+        R_bw = Rotation.from_euler("YZ", [-a[k], b[k]]).as_matrix()  # columns: the wind axes in body axes
+        assert np.allclose(np.array(wind_to_body(CL[k], CD[k], CC[k], a[k], b[k])), R_bw @ [-CD[k], CC[k], -CL[k]],
+                           atol=1e-14)
 
 
 def test_coefficient_history_matches_the_truth(default_campaign):
