@@ -101,9 +101,10 @@ held-out error before and after; the located evidence; the unexplained
 mismatches and terms), figures/diagnosis-*.png (residuals before and after
 with the located windows shaded; hysteresis loops for separation-lag)
 and, per claimed effect, augmented/<effect>/ (aircraft.json, model.json,
-validation.json of the run repeated with the claims so far; not for
-separation-lag, whose state model.json cannot hold yet: its fitted lift model
-is in the finding).
+validation.json of the run repeated with the claims so far, and logs/ with
+the channel a step input adds, its inferred schedule; not for separation-lag,
+whose state model.json cannot hold yet: its fitted lift model is in the
+finding).
 """
 
 _EVALUATE_DESCRIPTION = """\

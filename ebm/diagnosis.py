@@ -19,7 +19,7 @@ For a :class:`~ebm.pipeline.RunResult`:
    better is not claimed.  Claims are made one at a time (:func:`diagnose`),
    each later hypothesis tested on top of the earlier claims; the findings are
    ranked in the order claimed, then the rest by likelihood ratio per
-   parameter.
+   degree of freedom.
 4. Located mismatches less likely than ``unexplained_p`` in channels and
    coefficients that no claimed hypothesis acts on are reported as
    **unexplained**; for the coefficients among them a sparse search over a
@@ -196,8 +196,9 @@ class _State:
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
     """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts.
 
-    Claims are made one at a time: the hypothesis with the largest likelihood ratio per parameter among
-    the claimable ones is accepted, its augmentation applied (the maneuvers re-estimated with it), and the
+    Claims are made one at a time: the hypothesis with the largest likelihood ratio per degree of freedom among
+    the claimable ones is accepted, its augmentation applied (the maneuvers re-estimated with it, or, for
+    an input taken out of the coefficients, every later coefficient history corrected by it), and the
     remaining hypotheses tested again on top of it, so that an effect is not also "explained" by another
     hypothesis that only mimics part of it.
     """
@@ -212,9 +213,15 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         best = tested.pop(0)
         accepted.append(best)
         H = make_hypothesis(best.effect, best.fit)
-        if H.changes_estimation and tested:  # what the rest were tested on has changed: test them again
-            state = _augment(state, H, best.fit.values, progress)
-            tested = [_test(LIBRARY[f.effect](), state, located, config, progress) for f in tested]
+        if tested and (H.changes_estimation or H.corrects_coefficients):
+            # what the rest were tested on has changed (the estimates, or the coefficients): test them again
+            if H.changes_estimation:
+                state = _augment(state, H, best.fit.values, progress)
+                tested = [_test(LIBRARY[f.effect](), state, located, config, progress) for f in tested]
+            else:  # the filter-based hypotheses do not see the coefficients: only the others change
+                state = dataclasses.replace(state, applied=state.applied + [(H, best.fit.values)])
+                tested = [f if f.layer == "estimation" else _test(LIBRARY[f.effect](), state, located, config, progress)
+                          for f in tested]
     findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(accepted + tested))
     acted_on = {c for f in accepted for a in LIBRARY[f.effect].affects for c in _ALIASES.get(a, (a,))}
     unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p
@@ -305,7 +312,8 @@ def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Findi
     if not eval_set:  # everything was fitted: judge on the last fitted maneuvers (stated in the finding)
         eval_set = fit_set[-config.max_eval_maneuvers:]
     ctx = Context(state.aircraft, [sh.maneuver for sh in fit_set], [sh.maneuver for sh in eval_set],
-                  by_name, [sh.maneuver for sh in modeled])
+                  by_name, [sh.maneuver for sh in modeled],
+                  [(h, th) for h, th in state.applied if h.corrects_coefficients])
     fit = H.fit(ctx)
     folds = 0
     if len(fit.names):
@@ -339,7 +347,7 @@ def _cross_validate(H, fit, ctx, modeled, folds: int) -> list:
         fold = modeled[i::folds]
         names = {m.name for m in fold}
         rest = [m for m in modeled if m.name not in names]
-        cf = Context(ctx.aircraft, rest, fold, ctx.smoothed, rest, _histories=ctx._histories)
+        cf = Context(ctx.aircraft, rest, fold, ctx.smoothed, rest, ctx.corrections, _histories=ctx._histories)
         Hf = make_hypothesis(H.name, fit)
         ff = Hf.fit(cf, start=fit.values)
         out.append(Hf.judge(cf, ff.values))

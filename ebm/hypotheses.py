@@ -166,6 +166,13 @@ class Hypothesis:
     cv_folds: int = 0
     #: an estimation hypothesis fitted on every maneuver not held out (not only the most affected few)
     fit_all: bool = False
+    #: whether :meth:`correct` changes the coefficient histories (an input taken out of them): a claim then
+    #: means testing the other hypotheses again on the corrected coefficients
+    corrects_coefficients: bool = False
+
+    def correct(self, ctx: "Context", name: str, history, theta):
+        """Maneuver ``name``'s coefficient ``history`` with the augmentation ``theta`` taken out of it."""
+        return history
 
     def apply(self, aircraft: Aircraft, maneuvers: list[Maneuver], theta) -> tuple[Aircraft, list[Maneuver]]:
         """The aircraft and logs with the augmentation ``theta`` (what the estimation runs on)."""
@@ -271,12 +278,18 @@ class Context:
     smoothed: dict = field(default_factory=dict)  # name -> SmoothedHistory of the baseline
     #: the maneuvers a held-out equation error is fitted on (default: the fit maneuvers)
     reference_maneuvers: list = field(default_factory=list)
+    #: claimed augmentations that change the coefficients, ``(hypothesis, theta)`` in the order claimed:
+    #: every history is corrected by them (:meth:`Hypothesis.correct`)
+    corrections: list = field(default_factory=list)
     _histories: dict = field(default_factory=dict, repr=False)
 
     def history(self, name: str):
-        """The baseline coefficient history of maneuver ``name`` (computed once)."""
+        """The baseline coefficient history of maneuver ``name``, with the ``corrections`` (computed once)."""
         if name not in self._histories:
-            self._histories[name] = coefficient_history(self.smoothed[name], self.aircraft)
+            h = coefficient_history(self.smoothed[name], self.aircraft)
+            for H, theta in self.corrections:
+                h = H.correct(self, name, h, theta)
+            self._histories[name] = h
         return self._histories[name]
 
 
@@ -851,6 +864,7 @@ class UnloggedInput(_MassHypothesis):
     name = "unlogged-input"
     explains = ("thrust",)
     changes_estimation = False
+    corrects_coefficients = True
     description = "a force or moment following a log channel the model does not use"
     affects = ("CX", "CZ", "Cm")
 
@@ -875,21 +889,17 @@ class UnloggedInput(_MassHypothesis):
         return aircraft
 
     def histories(self, ctx, theta, names):
-        out = []
+        return [self.correct(ctx, n, ctx.history(n), theta) for n in names if n in ctx.smoothed]
+
+    def correct(self, ctx, name, history, theta):
         kX, kZ, kM = (float(v) for v in theta)
-        for n in names:
-            sh = ctx.smoothed.get(n)
-            if sh is None:
-                continue
-            h = ctx.history(n)
-            u = np.asarray(sh.maneuver[self.channel], dtype=float)
-            qS = np.asarray(h["qbar"]) * ctx.aircraft.wing_area
-            data = dict(h.data)
-            data["CX"] = data["CX"] - kX * u / qS
-            data["CZ"] = data["CZ"] - kZ * u / qS
-            data["Cm"] = data["Cm"] - kM * u / (qS * ctx.aircraft.chord)
-            out.append(dataclasses.replace(h, data=FrozenMap(data)))
-        return out
+        u = np.asarray(ctx.smoothed[name].maneuver[self.channel], dtype=float)
+        qS = np.asarray(history["qbar"]) * ctx.aircraft.wing_area
+        data = dict(history.data)
+        data["CX"] = data["CX"] - kX * u / qS
+        data["CZ"] = data["CZ"] - kZ * u / qS
+        data["Cm"] = data["Cm"] - kM * u / (qS * ctx.aircraft.chord)
+        return dataclasses.replace(history, data=FrozenMap(data))
 
     def apply(self, aircraft, maneuvers, theta):
         return aircraft, maneuvers
@@ -942,8 +952,7 @@ def windows_of(t: np.ndarray, s: np.ndarray) -> tuple[tuple[float, float], ...]:
         return ()
     edges = np.diff(np.concatenate([[0], s, [0]]))
     ons, offs = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    dt = float(t[-1] - t[-2]) if t.size > 1 else 0.0
-    end = np.append(t, t[-1] + dt)
+    end = np.append(t, t[-1] + (t[-1] - t[-2]) if t.size > 1 else np.nextafter(t[-1], np.inf))
     return tuple((float(end[a]), float(end[b])) for a, b in zip(ons, offs))
 
 
@@ -987,6 +996,7 @@ class StepInput(_MassHypothesis):
     name = "step-input"
     explains = ("spoiler",)
     changes_estimation = False
+    corrects_coefficients = True
     description = "an unlogged input switched in steps (spoiler, airbrake, flap): lift, drag, pitching moment"
     affects = ("CX", "CZ", "Cm")
     params = (("dCL", "-", 0.005, -2.0, 2.0), ("dCD", "-", 0.002, -1.0, 1.0), ("dCm", "-", 0.001, -0.5, 0.5))
@@ -1019,21 +1029,17 @@ class StepInput(_MassHypothesis):
         return aircraft
 
     def histories(self, ctx, theta, names):
-        out = []
-        for n in names:
-            if n not in ctx.smoothed:
-                continue
-            h = ctx.history(n)
-            s = self.deployed(n, h["t"])
-            if not (np.any(theta) and s.any()):
-                out.append(h)
-                continue
-            data = dict(h.data)
-            for c, d in self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"])).items():
-                if c in data:
-                    data[c] = np.asarray(data[c]) - d * s
-            out.append(dataclasses.replace(h, data=FrozenMap(data)))
-        return out
+        return [self.correct(ctx, n, ctx.history(n), theta) for n in names if n in ctx.smoothed]
+
+    def correct(self, ctx, name, history, theta):
+        s = self.deployed(name, history["t"])
+        if not (np.any(theta) and s.any()):
+            return history
+        data = dict(history.data)
+        for c, d in self.increments(theta, np.asarray(history["alpha"]), np.asarray(history["beta"])).items():
+            if c in data:
+                data[c] = np.asarray(data[c]) - d * s
+        return dataclasses.replace(history, data=FrozenMap(data))
 
     def apply(self, aircraft, maneuvers, theta):
         out = []

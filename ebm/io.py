@@ -736,7 +736,8 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
     """``diagnosis.json``, the figures ``figures/diagnosis-<effect>.png`` and, per claimed finding in
     ``augmented`` ({effect: RunResult of the augmented run}), ``augmented/<effect>/aircraft.json``,
     ``model.json`` and ``validation.json`` (the augmented model beside the baseline), with the held-out
-    output fit before and after in the finding.  Returns the paths written."""
+    output fit before and after in the finding, and ``logs/<maneuver>.csv`` where the augmentation added a
+    log channel the augmented model uses (a step input's schedule).  Returns the paths written."""
     import shutil
 
     from .diagnosis import output_comparison
@@ -754,6 +755,12 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
         written.append(write_aircraft(folder / "aircraft.json", res.aircraft))
         written.append(write_json(folder / "model.json", res.model.to_dict()))
         written.append(write_json(folder / "validation.json", validation_table(res)))
+        # logs the augmentation added channels to (a step input's schedule): the model needs them
+        before = {sh.name: set(sh.maneuver.channels) for sh in
+                  (list(baseline.smoothed) + list(baseline.diverged) if baseline is not None else [])}
+        for sh in list(res.smoothed) + list(res.diverged):
+            if sh.name in before and set(sh.maneuver.channels) - before[sh.name]:
+                written.append(write_maneuver_log(folder / "logs" / f"{sh.name}.csv", sh.maneuver))
         for f in body["findings"]:
             if f["effect"] == effect:
                 f["augmented_model"] = f"augmented/{effect}/model.json"

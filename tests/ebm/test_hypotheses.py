@@ -225,3 +225,59 @@ def test_a_structural_mode_is_recovered_from_the_accelerometer_and_absent_where_
             assert after.rms["CZ"] < 0.8 * before.rms["CZ"], (before, after)
         else:
             assert fit.p_value > 1e-3, fit
+
+
+def test_the_switching_search_is_the_exhaustive_optimum():
+    """The two-state dynamic programme against brute force over every 0/1 sequence of up to 10 samples: the
+    least cost plus penalty per switch; and the windows it gives map back to the same sequence."""
+    import itertools
+
+    from ebm.hypotheses import _indicator, switching_states, windows_of
+
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 7, 10):
+        for penalty in (0.0, 0.4, 3.0):
+            cost = rng.normal(size=(n, 2))
+
+            def total(s):
+                return sum(cost[k, s[k]] for k in range(n)) + penalty * sum(s[k] != s[k - 1] for k in range(1, n))
+
+            best = min(itertools.product((0, 1), repeat=n), key=total)
+            s = switching_states(cost, penalty)
+            assert total(tuple(s)) == pytest.approx(total(best), abs=1e-12), (n, penalty, s, best)
+            t = 0.05 * np.arange(n)
+            assert np.array_equal(_indicator(t, windows_of(t, s)), s)
+    assert windows_of(np.arange(6) * 0.5, np.array([1, 1, 0, 0, 1, 1])) == ((0.0, 1.0), (2.0, 3.0))
+
+
+def test_a_step_input_is_recovered_with_its_schedule_and_not_claimable_where_there_is_none(default_run):
+    """An airbrake no channel records, open 5-9 s and 17-21 s of each maneuver of the default campaign (dCL
+    -0.12, dCD 0.04, dCm -0.015): fitted on the 15 maneuvers not held out, the increments come back within
+    25 %, significant, the inferred schedules are right at 90 % of the samples, the held-out stall's
+    schedule is inferred too, and the held-out mismatch beyond the noise shrinks by at least 30 %.  On
+    the default campaign (no airbrake) the held-out judgement finds nothing to gain."""
+    from ebm.diagnosis import pooled_improvement
+    from ebm.hypotheses import StepInput
+
+    effect = make_effect("spoiler", dCL=-0.12, dCD=0.04, dCm=-0.015, start=5.0, duration=4.0, period=12.0)
+    braked = simulate_campaign(seed=0, effects=[effect])
+    for smoothed, truth in ((_smoothed(braked), True), ({sh.name: sh for sh in default_run.smoothed}, False)):
+        fit_m = [smoothed[n].maneuver for n in smoothed if n != "05-stall-1"]
+        ctx = Context(default_run.aircraft, fit_m, [smoothed["05-stall-1"].maneuver], smoothed, fit_m)
+        H = StepInput()
+        fit = H.fit(ctx)
+        before, after = H.judge(ctx, fit.values)
+        improvement = pooled_improvement(before.rms, after.rms, after.noise)
+        if truth:
+            for name, value in (("dCL", -0.12), ("dCD", 0.04), ("dCm", -0.015)):
+                assert abs(fit.parameters()[name]["value"] - value) < 0.25 * abs(value), fit
+            assert fit.p_value < 1e-6 and fit.dof > 3
+            right = [np.mean(H.deployed(m.name, m.t) == effect.open_at(m.t)) for m in fit_m]
+            assert np.mean(right) > 0.9, right
+            assert "05-stall-1" in fit.setup["schedule"]
+            assert improvement >= 0.3, (before, after)
+            _, logs = H.apply(default_run.aircraft, fit_m[:1], fit.values)
+            assert np.array_equal(logs[0][H.channel], H.deployed(fit_m[0].name, fit_m[0].t))
+            assert logs[0].units[H.channel] == "-" and H.run_options() == {"inputs": (H.channel,)}
+        else:
+            assert improvement < 0.15, (fit, before, after)
