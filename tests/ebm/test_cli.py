@@ -316,3 +316,36 @@ def test_diagnose_refuses_a_folder_that_is_not_a_results_folder(tmp_path, capsys
     with pytest.raises(SystemExit):
         main(["diagnose", str(tmp_path / "res"), "--hypotheses", "gremlins"])
     assert "gremlins" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_diagnose_finds_an_unlogged_airbrake_and_keeps_its_schedule(tmp_path, capsys):
+    """An airbrake no channel records (the spoiler effect, open 5-9 s and 17-21 s of each maneuver): `ebm
+    diagnose` claims step-input with dCL, dCD, dCm within 25 %, keeps each maneuver's inferred deployments
+    in diagnosis.json, and the augmented folder holds the logs with the `step_input` channel its model
+    fits (equal to the kept schedule)."""
+    from ebm.hypotheses import _indicator
+    from ebm.io import load_model
+
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--seed", "0", "--effect", "spoiler", "--out", str(sim), "--quiet"]) == 0
+    res = tmp_path / "res"
+    assert main(["run", "--aircraft", str(sim / "aircraft.json"), str(sim / "logs"), "--out", str(res),
+                 "--holdout", "05-stall-1", "--no-figures", "--no-diagnose", "--quiet"]) in (0, 1)
+    assert main(["diagnose", str(res), "--hypotheses", "step-input", "ixz-error"]) == 0
+    d = json.loads((res / "diagnosis.json").read_text())
+    assert d["claimed"][0] == "step-input"
+    top = d["findings"][0]
+    for name, value in (("dCL", -0.12), ("dCD", 0.04), ("dCm", -0.015)):
+        assert abs(top["parameters"][name]["value"] - value) < 0.25 * abs(value), top["parameters"]
+    schedule = top["setup"]["schedule"]
+    assert top["dof"] == 3 + 4 * sum(len(w) for n, w in schedule.items() if n in top["fit_maneuvers"])
+    assert len(schedule["01-elevator-pumping"]) >= 2 and "05-stall-1" in schedule
+    logs = sorted((res / "augmented" / "step-input" / "logs").glob("*.csv"))
+    assert len(logs) == len(list((sim / "logs").glob("*.csv")))
+    aircraft = load_aircraft(res / "inputs" / "aircraft.json")
+    m = read_maneuver_log(logs[0], aircraft.controls)
+    assert np.array_equal(m["step_input"], _indicator(m.t, schedule.get(m.name, ())))
+    model = load_model(res / top["augmented_model"])
+    assert any(t.term.name == "step_input" for f in model.fits.values() for t in f.terms)
+    assert (res / "figures" / "diagnosis-step-input.png").exists()

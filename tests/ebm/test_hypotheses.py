@@ -281,3 +281,33 @@ def test_a_step_input_is_recovered_with_its_schedule_and_not_claimable_where_the
             assert logs[0].units[H.channel] == "-" and H.run_options() == {"inputs": (H.channel,)}
         else:
             assert improvement < 0.15, (fit, before, after)
+
+
+def test_claimed_inputs_correct_every_later_coefficient_history(clean):
+    """A context with corrections takes them out of each history in turn: a step input's lift and drag
+    increments while deployed (body axes with no side force: dCX = dCL sin(alpha) - dCD cos(alpha) cos(beta),
+    dCZ = -dCL cos(alpha) - dCD sin(alpha) cos(beta); dCm as it is), then an unlogged input's force per
+    unit of its channel (dCX = kX u / (qbar S))."""
+    import dataclasses
+
+    from ebm.hypotheses import StepInput, UnloggedInput
+
+    ac = clean.aircraft
+    log = clean.maneuvers[0].log
+    u = np.linspace(0.0, 100.0, log.n)
+    log = dataclasses.replace(log, channels={**log.channels, "thrust": u}, units={**log.units, "thrust": "N"})
+    sh = estimate(log, ac, tuning_for(ac))
+    step = StepInput({log.name: [(5.0, 9.0)]})
+    thrust = UnloggedInput("thrust", "N")
+    dCL, dCD, dCm, kX = -0.12, 0.04, -0.015, 1.0
+    ctx = Context(ac, [log], [], {log.name: sh}, corrections=[(step, np.array([dCL, dCD, dCm])),
+                                                              (thrust, np.array([kX, 0.0, 0.0]))])
+    raw, h = coefficient_history(sh, ac), ctx.history(log.name)
+    t, a, b = raw["t"], raw["alpha"], raw["beta"]
+    s = ((t >= 5.0) & (t < 9.0)).astype(float)
+    assert s.sum() > 50
+    dCX = s * (dCL * np.sin(a) - dCD * np.cos(a) * np.cos(b)) + kX * u / (raw["qbar"] * ac.wing_area)
+    dCZ = s * (-dCL * np.cos(a) - dCD * np.sin(a) * np.cos(b))
+    assert np.allclose(raw["CX"] - h["CX"], dCX, atol=1e-12)
+    assert np.allclose(raw["CZ"] - h["CZ"], dCZ, atol=1e-12)
+    assert np.allclose(raw["Cm"] - h["Cm"], dCm * s, atol=1e-12)
