@@ -599,10 +599,10 @@ class StructuralMode(_FilterHypothesis):
         # standard errors: the numerical Hessian of the likelihood in (f_n, zeta, rms), the floors held
         h = np.maximum(np.abs(theta) * 1e-3, 1e-6)
         H = np.empty((3, 3))
-        for i, j in itertools.product(range(3), repeat=2):
+        for i, j in itertools.combinations_with_replacement(range(3), 2):  # symmetric: six entries
             J = [self._whittle(recs, theta + di * h[i] * np.eye(3)[i] + dj * h[j] * np.eye(3)[j], floors, f0)
                  for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
-            H[i, j] = (J[0] - J[1] - J[2] + J[3]) / (4.0 * h[i] * h[j])
+            H[i, j] = H[j, i] = (J[0] - J[1] - J[2] + J[3]) / (4.0 * h[i] * h[j])
         try:
             var = np.diag(tau * np.linalg.inv(H))
             se = np.where(var > 0, np.sqrt(np.abs(var)), np.nan)
