@@ -100,8 +100,8 @@ class Finding:
             "cross_validation_folds": self.folds,
             "evidence": [e.to_dict() for e in self.evidence],
             **({} if LIBRARY[self.effect].augments_run else {
-                "augmented_model": "the fitted model of this finding (its parameters and detail); the model.json "
-                                   "format has no internal states such as the separation point yet"}),
+                "augmented_model": "the fitted model of this finding (its parameters, detail and setup); the "
+                                   "model.json format has no internal states such as the separation point yet"}),
         }
 
 

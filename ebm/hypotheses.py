@@ -1249,12 +1249,17 @@ class SeparationLag(Hypothesis):
     alone and times ``q_hat`` and ``de`` (the break at stall, the pitch damping and elevator power lost),
     once with the static and once with the lagged ``x``, no parameter more for the lag.  Judged on the
     held-out maneuvers' CL and Cm.
+
+    A claim takes the hysteresis (the lagged model minus the same model without the lag) out of CL, CX, CZ
+    and Cm before the other modeling hypotheses are tested again; the fitted lift and pitching-moment
+    models are the finding's ``setup`` (``lift`` in SI units, angles in rad; ``pitch`` per column above).
     """
 
     name = "separation-lag"
     layer = "modeling"
     augments_run = False
     changes_estimation = False
+    corrects_coefficients = True
     description = "flow separation lags alpha (dynamic-stall hysteresis in lift and pitching moment)"
     params = (("tau1", "c/V", 3.0, 0.0, 80.0), ("tau2", "c/V", 1.0, 0.0, 30.0))
     affects = ("CL", "Cm")
@@ -1264,19 +1269,41 @@ class SeparationLag(Hypothesis):
     _LO = np.array([1.0, np.radians(-10.0), 2.0, np.radians(5.0), -20.0, -50.0, -5.0])
     _HI = np.array([10.0, np.radians(5.0), 80.0, np.radians(30.0), 20.0, 50.0, 5.0])
     _NP = 7
+    #: the names of the lift parameters (then tau1, tau2) and of the pitching-moment columns in ``setup``
+    LIFT = ("CL_alpha_per_rad", "alpha0_rad", "a1_per_rad", "alpha_star_rad", "k_beta_per_rad2", "CL_q",
+            "CL_de_per_rad", "tau1", "tau2")
+    PITCH = ("Cm_0", "Cm_alpha", "Cm_alpha2", "Cm_beta2", "Cm_q", "Cm_alphadot", "Cm_de", "Cm_sep", "Cm_q_sep",
+             "Cm_de_sep")
+
+    def __init__(self, lift: dict | None = None, pitch: dict | None = None):
+        self.lift, self.pitch = dict(lift or {}), dict(pitch or {})
+
+    @staticmethod
+    def _run(ctx, h) -> dict:
+        d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "alpha_dot_hat",
+                                           "CL", "sigma_CZ", "Cm", "sigma_Cm")}
+        d["de"] = np.asarray(h["de"]) if "de" in h.data else np.zeros_like(d["t"])
+        d["tc"] = ctx.aircraft.chord / np.maximum(d["V"], 1.0)
+        return d
 
     def _samples(self, ctx, names):
-        out = []
-        for n in names:
-            if n not in ctx.smoothed:
-                continue
-            h = ctx.history(n)
-            d = {k: np.asarray(h[k]) for k in ("t", "alpha", "beta", "alpha_dot", "V", "q_hat", "alpha_dot_hat",
-                                               "CL", "sigma_CZ", "Cm", "sigma_Cm")}
-            d["de"] = np.asarray(h["de"]) if "de" in h.data else np.zeros_like(d["t"])
-            d["tc"] = ctx.aircraft.chord / np.maximum(d["V"], 1.0)
-            out.append(d)
-        return out
+        return [self._run(ctx, ctx.history(n)) for n in names if n in ctx.smoothed]
+
+    def correct(self, ctx, name, history, theta):
+        if not (self.lift and self.pitch and np.any(theta)):
+            return history
+        p = np.array([self.lift[k] for k in self.LIFT[:self._NP]])
+        b = np.array([self.pitch[k] for k in self.PITCH])
+        runs = [self._run(ctx, history)]
+        dCL = self._predict(p, theta, runs) - self._predict(p, (0.0, 0.0), runs)
+        dCm = (self._cm_design(p, theta, runs) - self._cm_design(p, (0.0, 0.0), runs)) @ b
+        zero = np.zeros_like(dCL)
+        dCX, dCY, dCZ = wind_to_body(dCL, zero, zero, runs[0]["alpha"], runs[0]["beta"])
+        data = dict(history.data)
+        for c, d in (("CL", dCL), ("CX", dCX), ("CY", dCY), ("CZ", dCZ), ("Cm", dCm)):
+            if c in data:
+                data[c] = np.asarray(data[c]) - d
+        return dataclasses.replace(history, data=FrozenMap(data))
 
     @staticmethod
     def _separation(p, tau, runs) -> list:
@@ -1359,10 +1386,12 @@ class SeparationLag(Hypothesis):
         self._fitted = (static.x, lagged.x, self._cm_fit(static.x, (0.0, 0.0), runs),
                         self._cm_fit(lagged.x[:self._NP], lagged.x[self._NP:], runs))
         CLa, a0, a1, astar = lagged.x[:4]
+        setup = {"lift": dict(zip(self.LIFT, map(float, lagged.x))),
+                 "pitch": dict(zip(self.PITCH, map(float, self._fitted[3])))}
         return HypothesisFit(self.name, ("tau1", "tau2"), ("c/V", "c/V"), lagged.x[self._NP:], se, float(lr),
                              float(stats.chi2.sf(lr, 2)), tau_ac, int(static.nfev + lagged.nfev),
                              f"static curve CL_alpha {CLa:.2f}/rad, alpha0 {np.degrees(a0):.1f} deg, a1 {a1:.1f}/rad, "
-                             f"alpha* {np.degrees(astar):.1f} deg")
+                             f"alpha* {np.degrees(astar):.1f} deg", setup)
 
     def held_out(self, ctx, theta) -> HeldOut:
         """CL and Cm of the evaluation maneuvers against the models fitted without (theta = 0) or with the

@@ -108,6 +108,13 @@ def test_flow_separation_lag_is_recovered_from_the_stalls_and_absent_where_there
             assert before.rms["CL"] > 4 * before.noise["CL"] and after.rms["CL"] < 1.3 * before.noise["CL"]
             # the pitching moment follows the same lagged separation point: the stall's Cm error shrinks too
             assert after.rms["Cm"] < 0.8 * before.rms["Cm"], (before, after)
+            # claimed, the hysteresis is taken out of the coefficients: fitted again, no lag is left
+            from ebm.hypotheses import make_hypothesis
+
+            corrected = Context(default_run.aircraft, fit_m, ctx.eval_maneuvers, smoothed,
+                                corrections=[(make_hypothesis("separation-lag", fit), fit.values)])
+            again = SeparationLag().fit(corrected)
+            assert again.values[0] < 0.1 * tau1 and again.lr < 0.05 * fit.lr, (fit, again)
         else:
             assert tau1 < 1.0 and tau2 < 1.0 and fit.p_value > 1e-3, fit
 
