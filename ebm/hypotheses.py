@@ -989,7 +989,9 @@ class StepInput(_MassHypothesis):
 
     A held-out maneuver's schedule is not known, so it is judged channel by channel: each coefficient's
     schedule is inferred from the *other two* with the fitted increments, and its error is compared before
-    and after where that schedule says deployed (and the increment exceeds half the coefficient's noise).
+    and after where that schedule says deployed and the increment is visible: above half the larger of
+    the coefficient's noise and its residuals' spread (a step smaller than the lack of fit cannot be told
+    from it).
     The augmented run adds the schedules as the log channel ``step_input`` [-] and fits it as a regressor.
     """
 
@@ -1229,7 +1231,8 @@ class StepInput(_MassHypothesis):
                 man = np.full(t.size, n, dtype=object)
                 r0[c][n] = (R0[c][ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
                 r1[c][n] = (R1[c][ok] - d[ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
-                mask[c][n] = np.abs(d[ok]) > self.signature_threshold * S[c][ok]
+                # visible: above half the larger of the noise and the residuals' spread (the lack of fit)
+                mask[c][n] = np.abs(d[ok]) > self.signature_threshold * np.maximum(S[c][ok], scale[c])
         first = self._first(ctx)
         return _held_out_from(r0, first, mask), _held_out_from(r1, first, mask)
 
