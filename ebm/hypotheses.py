@@ -850,7 +850,30 @@ class IxzError(_MassHypothesis):
         return super().fit(ctx, start)
 
 
-class UnloggedInput(_MassHypothesis):
+class _InputHypothesis(_MassHypothesis):
+    """An input the model does not know, taken out of the force and pitching-moment coefficients by
+    :meth:`correct` (no change to the aircraft or the estimation); the augmented run fits its log channel
+    ``channel`` as a regressor."""
+
+    changes_estimation = False
+    corrects_coefficients = True
+    affects = ("CX", "CZ", "Cm")
+    channel: str | None = None
+
+    def mass_properties(self, aircraft, theta):
+        return aircraft
+
+    def apply(self, aircraft, maneuvers, theta):
+        return aircraft, maneuvers
+
+    def histories(self, ctx, theta, names):
+        return [self.correct(ctx, n, ctx.history(n), theta) for n in names if n in ctx.smoothed]
+
+    def run_options(self) -> dict:
+        return {"inputs": (self.channel,)}
+
+
+class UnloggedInput(_InputHypothesis):
     """A force or moment that follows a log channel the model does not use (thrust, a flap, a spoiler).
 
     For each extra numeric channel ``u`` of the logs (neither a measurement nor a control) the body-axis
@@ -863,10 +886,7 @@ class UnloggedInput(_MassHypothesis):
 
     name = "unlogged-input"
     explains = ("thrust",)
-    changes_estimation = False
-    corrects_coefficients = True
     description = "a force or moment following a log channel the model does not use"
-    affects = ("CX", "CZ", "Cm")
 
     def __init__(self, channel: str | None = None, unit: str = ""):
         self.channel, self.unit = channel, unit
@@ -885,12 +905,6 @@ class UnloggedInput(_MassHypothesis):
                 out.append((c, maneuvers[0].units.get(c, "")))
         return out
 
-    def mass_properties(self, aircraft, theta):
-        return aircraft
-
-    def histories(self, ctx, theta, names):
-        return [self.correct(ctx, n, ctx.history(n), theta) for n in names if n in ctx.smoothed]
-
     def correct(self, ctx, name, history, theta):
         kX, kZ, kM = (float(v) for v in theta)
         u = np.asarray(ctx.smoothed[name].maneuver[self.channel], dtype=float)
@@ -900,12 +914,6 @@ class UnloggedInput(_MassHypothesis):
         data["CZ"] = data["CZ"] - kZ * u / qS
         data["Cm"] = data["Cm"] - kM * u / (qS * ctx.aircraft.chord)
         return dataclasses.replace(history, data=FrozenMap(data))
-
-    def apply(self, aircraft, maneuvers, theta):
-        return aircraft, maneuvers
-
-    def run_options(self) -> dict:
-        return {"inputs": (self.channel,)}
 
     def fit(self, ctx, start=None):
         best = None
@@ -965,7 +973,7 @@ def _indicator(t, windows) -> np.ndarray:
     return s
 
 
-class StepInput(_MassHypothesis):
+class StepInput(_InputHypothesis):
     """An input no log channel records, switched in steps: a spoiler, airbrake or flap deployed and retracted
     (the other kind of unlogged input beside :class:`UnloggedInput`, which follows a channel).
 
@@ -997,10 +1005,7 @@ class StepInput(_MassHypothesis):
 
     name = "step-input"
     explains = ("spoiler",)
-    changes_estimation = False
-    corrects_coefficients = True
     description = "an unlogged input switched in steps (spoiler, airbrake, flap): lift, drag, pitching moment"
-    affects = ("CX", "CZ", "Cm")
     params = (("dCL", "-", 0.005, -2.0, 2.0), ("dCD", "-", 0.002, -1.0, 1.0), ("dCm", "-", 0.001, -0.5, 0.5))
     #: J is quadratic in the increments for given schedules: the Newton step is exact, let it go far
     trust_steps = 100.0
@@ -1027,12 +1032,6 @@ class StepInput(_MassHypothesis):
         dCX, dCY, dCZ = wind_to_body(dCL * one, dCD * one, 0.0 * one, alpha, beta)
         return {"CX": dCX, "CY": dCY, "CZ": dCZ, "Cm": dCm * one, "CL": dCL * one, "CD": dCD * one}
 
-    def mass_properties(self, aircraft, theta):
-        return aircraft
-
-    def histories(self, ctx, theta, names):
-        return [self.correct(ctx, n, ctx.history(n), theta) for n in names if n in ctx.smoothed]
-
     def correct(self, ctx, name, history, theta):
         s = self.deployed(name, history["t"])
         if not (np.any(theta) and s.any()):
@@ -1051,9 +1050,6 @@ class StepInput(_MassHypothesis):
             out.append(dataclasses.replace(m, channels={**m.channels, self.channel: self.deployed(m.name, m.t)},
                                            units={**m.units, self.channel: "-"}))
         return aircraft, out
-
-    def run_options(self) -> dict:
-        return {"inputs": (self.channel,)}
 
     def _increments(self, ctx, names) -> np.ndarray:
         """The increments that minimise the criterion for the current schedules, solved directly: per subspace
@@ -1165,7 +1161,7 @@ class StepInput(_MassHypothesis):
         raw = self.histories(ctx, zero, fit_names)
         theta = None if start is None else np.asarray(start, float)
         # from a start (a cross-validation fold), the schedules it came with are the first guess
-        self.schedule, found = ({} if start is None else self.schedule), None
+        self.schedule, solved = ({} if start is None else self.schedule), False
         for share in self.continuation:
             for _ in range(self.max_rounds):
                 grid = self._on_grid(ctx, self.histories(ctx, zero if theta is None else theta, fit_names), raw)
@@ -1175,19 +1171,19 @@ class StepInput(_MassHypothesis):
                     if theta is None:
                         break
                 schedule = {n: w for n in fit_names if (w := self._infer(ctx, n, grid, theta, scale, share * tau))}
-                if found is not None and schedule == self.schedule:
+                if solved and schedule == self.schedule:
                     break
                 self.schedule = schedule
                 if not schedule:
                     break
-                theta, found = self._increments(ctx, fit_names), True
-        if found is None or not self.schedule:
+                theta, solved = self._increments(ctx, fit_names), True
+        if not (solved and self.schedule):
             self.schedule = {}
             return HypothesisFit(self.name, tuple(p[0] for p in self.params), tuple(p[1] for p in self.params),
                                  zero, np.full(3, np.nan), 0.0, 1.0, 1.0, 0, "no step found in the residuals")
         found = Hypothesis.fit(self, ctx, start=theta)  # the likelihood ratio and standard errors
         theta = found.values
-        switches = 2 * sum(len(w) for w in self.schedule.values())
+        windows = sum(len(w) for w in self.schedule.values())  # deployments in the fit maneuvers
         # the schedules of the other maneuvers (held out, or left out of this fit) from the final increments
         every = [n for n in ctx.smoothed if n not in self.schedule]
         if every:
@@ -1196,17 +1192,19 @@ class StepInput(_MassHypothesis):
                 if w := self._infer(ctx, n, grid, theta, scale, tau):
                     self.schedule[n] = w
         deployed = sum(b - a for n in fit_names for a, b in self.schedule.get(n, ()))
-        dof = len(self.params) + 2 * switches
-        message = (f"{switches // 2} deployments in {sum(1 for n in fit_names if n in self.schedule)} of "
-                   f"{len(fit_names)} maneuvers, {deployed / max(switches // 2, 1):.1f} s each on average")
-        return dataclasses.replace(found, p_value=float(stats.chi2.sf(found.lr, dof)), extra_dof=2 * switches,
+        extra = 4 * windows  # two switches each, two degrees of freedom per switch
+        message = (f"{windows} deployments in {sum(1 for n in fit_names if n in self.schedule)} of "
+                   f"{len(fit_names)} maneuvers, {deployed / max(windows, 1):.1f} s each on average")
+        return dataclasses.replace(found, p_value=float(stats.chi2.sf(found.lr, len(self.params) + extra)),
+                                   extra_dof=extra,
                                    message=message, setup={"schedule": {n: [list(w) for w in ws]
                                                                         for n, ws in self.schedule.items()}})
 
     def judge(self, ctx, theta):
         """Each coefficient before and after over the held-out samples that its schedule inferred from the
-        other two coefficients says deployed, where the increment exceeds ``signature_threshold`` times its
-        noise and the reference fit interpolates (the class docstring)."""
+        other two coefficients says deployed, where the increment exceeds ``signature_threshold`` times the
+        larger of its noise and its residuals' spread and the reference fit interpolates (the class
+        docstring)."""
         eval_names = [m.name for m in ctx.eval_maneuvers if m.name in ctx.smoothed]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
         zero = np.zeros(3)

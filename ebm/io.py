@@ -750,16 +750,16 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
         shutil.rmtree(out / "augmented")
     for old in (out / "figures").glob("diagnosis-*.png"):
         old.unlink()
+    # the baseline's channels per maneuver: logs an augmentation added channels to are written with it
+    channels = {sh.name: set(sh.maneuver.channels) for sh in
+                (list(baseline.smoothed) + list(baseline.diverged) if baseline is not None else [])}
     for effect, res in (augmented or {}).items():
         folder = out / "augmented" / effect
         written.append(write_aircraft(folder / "aircraft.json", res.aircraft))
         written.append(write_json(folder / "model.json", res.model.to_dict()))
         written.append(write_json(folder / "validation.json", validation_table(res)))
-        # logs the augmentation added channels to (a step input's schedule): the model needs them
-        before = {sh.name: set(sh.maneuver.channels) for sh in
-                  (list(baseline.smoothed) + list(baseline.diverged) if baseline is not None else [])}
-        for sh in list(res.smoothed) + list(res.diverged):
-            if sh.name in before and set(sh.maneuver.channels) - before[sh.name]:
+        for sh in list(res.smoothed) + list(res.diverged):  # a step input's schedule: the model needs it
+            if sh.name in channels and set(sh.maneuver.channels) - channels[sh.name]:
                 written.append(write_maneuver_log(folder / "logs" / f"{sh.name}.csv", sh.maneuver))
         for f in body["findings"]:
             if f["effect"] == effect:

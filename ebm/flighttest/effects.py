@@ -297,7 +297,7 @@ class StructuralMode(Effect):
 class Spoiler(Effect):
     """An airbrake the log does not record, opened in steps: from ``start`` [s] for ``duration`` [s] every
     ``period`` [s], it adds ``dCL``, ``dCD`` and ``dCm`` while open.  No log channel follows it (the
-    library has no hypothesis for steps without a channel yet)."""
+    library's ``step-input`` hypothesis stands for it)."""
 
     name = "spoiler"
     acts_on = "aerodynamics"
