@@ -999,7 +999,9 @@ class StepInput(_InputHypothesis):
     schedule is inferred from the *other two* with the fitted increments, and its error is compared before
     and after where that schedule says deployed and the increment is visible: above half the larger of
     the coefficient's noise and its residuals' spread (a step smaller than the lack of fit cannot be told
-    from it).
+    from it), and so is the increment of an independent witness, one of ``witnesses`` (the moment for
+    the force, the force for the moment; where no witness's step is visible, the schedule follows the
+    lack of fit, not the input).
     The augmented run adds the schedules as the log channel ``step_input`` [-] and fits it as a regressor.
     """
 
@@ -1016,6 +1018,10 @@ class StepInput(_InputHypothesis):
     continuation = (0.1, 0.3, 1.0)
     #: segments shorter than this [s] are not searched for a first mean shift
     min_seconds = 1.0
+    #: whose increment must be visible too where a coefficient is judged: the moment's for the force's and
+    #: the force's for the moment's (rate gyros against accelerometers: CX and CZ are two projections of
+    #: one aerodynamic force, whose lack of fit shows in both at once and is no witness for the other)
+    witnesses = {"CX": ("Cm",), "CZ": ("Cm",), "Cm": ("CX", "CZ")}
 
     def __init__(self, schedule: dict | None = None):
         self.schedule = {n: tuple((float(a), float(b)) for a, b in ws) for n, ws in (schedule or {}).items()}
@@ -1202,9 +1208,9 @@ class StepInput(_InputHypothesis):
 
     def judge(self, ctx, theta):
         """Each coefficient before and after over the held-out samples that its schedule inferred from the
-        other two coefficients says deployed, where the increment exceeds ``signature_threshold`` times the
-        larger of its noise and its residuals' spread and the reference fit interpolates (the class
-        docstring)."""
+        other two coefficients says deployed, where its increment and one of its ``witnesses``' exceed
+        ``signature_threshold`` times the larger of the coefficient's noise and its residuals' spread and
+        the reference fit interpolates (the class docstring)."""
         eval_names = [m.name for m in ctx.eval_maneuvers if m.name in ctx.smoothed]
         fit_names = [m.name for m in ctx.fit_maneuvers if m.name not in eval_names] or eval_names
         zero = np.zeros(3)
@@ -1216,21 +1222,29 @@ class StepInput(_InputHypothesis):
         r0, r1, mask = {}, {}, {}
         for c in self.affects:
             r0[c], r1[c], mask[c] = {}, {}, {}
-            others = tuple(x for x in self.affects if x != c)
-            for n in eval_names:
-                t, R0, S = before[n]
-                R1 = after[n][1]
+        for n in eval_names:
+            t, R0, S = before[n]
+            R1 = after[n][1]
+            h = ctx.history(n)
+            inc = self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"]))
+            # visible: above half the larger of the noise and the residuals' spread (the lack of fit)
+            seen = {c: np.abs(inc[c]) > self.signature_threshold * np.maximum(S[c], scale[c])
+                    for c in self.affects if c in S}
+            for c in self.affects:
                 if c not in R0 or c not in R1:
                     continue
-                h = ctx.history(n)
+                others = tuple(x for x in self.affects if x != c)
                 s = _indicator(t, self._infer(ctx, n, every, theta, scale, tau, others))
-                d = self.increments(theta, np.asarray(h["alpha"]), np.asarray(h["beta"]))[c] * s
+                d = inc[c] * s
                 ok = np.isfinite(R0[c]) & np.isfinite(R1[c])
                 man = np.full(t.size, n, dtype=object)
                 r0[c][n] = (R0[c][ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
                 r1[c][n] = (R1[c][ok] - d[ok], S[c][ok], man[ok], t[ok], np.asarray(h[c])[ok])
-                # visible: above half the larger of the noise and the residuals' spread (the lack of fit)
-                mask[c][n] = np.abs(d[ok]) > self.signature_threshold * np.maximum(S[c][ok], scale[c])
+                # judged where its own step is visible and so is that of a coefficient its schedule came from
+                # (where the others' steps are not, that schedule follows their lack of fit, not the input)
+                witnesses = [seen[o] for o in self.witnesses[c] if o in seen]
+                by_others = np.any(witnesses, axis=0) if witnesses else np.zeros(t.size, bool)
+                mask[c][n] = (seen[c] & by_others & (s > 0))[ok]
         first = self._first(ctx)
         return _held_out_from(r0, first, mask), _held_out_from(r1, first, mask)
 

@@ -290,6 +290,23 @@ def test_a_step_input_is_recovered_with_its_schedule_and_not_claimable_where_the
             assert improvement < 0.15, (fit, before, after)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 4, 7])
+def test_a_step_input_is_not_claimed_from_the_stalls_lack_of_fit(seed):
+    """Effect-free campaigns whose stall lack of fit once looked like steps (seeds 1, 4, 7: dCL of -0.006 to
+    -0.008 in the stalls and the maneuvers' ends, or dCm 0.001 in the trim segments): judged by diagnosis,
+    with the held-out stall and the cross-validation, step-input is tested but not claimed."""
+    from ebm.diagnosis import DiagnosisConfig, diagnose
+    from ebm.pipeline import run
+
+    campaign = simulate_campaign(seed=seed)
+    result = run([m.log for m in campaign.maneuvers], campaign.aircraft, holdout=["05-stall-1"])
+    d = diagnose(result, DiagnosisConfig(hypotheses=("step-input",)))
+    (finding,) = d.findings
+    assert finding.effect == "step-input" and not finding.claimed, finding
+    assert finding.improvement < DiagnosisConfig().min_improvement, finding
+
+
 def test_claimed_inputs_correct_every_later_coefficient_history(clean):
     """A context with corrections takes them out of each history in turn: a step input's lift and drag
     increments while deployed (body axes with no side force: dCX = dCL sin(alpha) - dCD cos(alpha) cos(beta),
