@@ -30,6 +30,29 @@ commands:
   run        estimation, modeling and validation: logs in, coefficient tables and model out
   evaluate   evaluate an identified model (model.json) at points from a CSV file
   demo       simulate the default Schweizer 2-32 campaign and run it
+  convert    convert maneuver logs between CSV, MATLAB .mat and Parquet
+
+Maneuver logs may be CSV (Maneuver log v1), MATLAB .mat (v5-v7.2) or Parquet;
+each is told by its content and held to the same rules (see 'ebm convert -h').
+"""
+
+_CONVERT_DESCRIPTION = """\
+Convert maneuver logs between the formats ebm reads: CSV (Maneuver log v1),
+MATLAB .mat (levels 5 to 7.2) and Parquet.  Each input is read and validated
+as 'ebm run' reads it, told by its content; the output holds every channel in
+SI units with its unit named, the metadata and the comments, so converting
+back gives the same samples exactly.
+
+MATLAB: one variable per channel, or one struct whose fields are the
+channels; a 'units' struct (units.alpha_r = 'deg') or the unit in the name
+(alpha_r_deg, V_kt, q_deg_s, ax_ft_s2); optional 'metadata' struct and
+'comments'.  v7.3 (HDF5) files are not read: save with save(file, '-v7').
+Parquet: a column per channel named as in the CSV header ('alpha_r [deg]') or
+with the unit in the field metadata 'unit'; the schema metadata are the log's
+metadata.  Channel names that are not MATLAB names cannot go into a .mat file.
+
+  ebm convert flight.mat --out flight.csv
+  ebm convert logs/ --to parquet --out logs-parquet/
 """
 
 _RUN_DESCRIPTION = """\
@@ -56,6 +79,7 @@ Writes the results folder
   OUT/coefficients.json           per subspace: bounds, samples, terms, values, standard errors,
                                   partial F, R^2, s^2, regressor means
   OUT/validation.json             per maneuver and channel: RMS, Theil U, R^2
+  OUT/coefficients.csv, OUT/validation.csv   the same two tables flat, one row per term / channel
   OUT/figures/*.png               the paper's figures 1-10 (and the diagnosis')
   OUT/inputs/, OUT/run.json       the logs (bytes unchanged), the aircraft file and the settings
   OUT/diagnosis.json              the diagnosis of missing physics (see 'ebm diagnose';
@@ -210,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     def log_command(name, help_, description, func, force_help, quiet_help):
         """A subcommand over maneuver logs: LOG..., --aircraft, --out, --force, --quiet."""
         c = sub.add_parser(name, help=help_, description=description, formatter_class=_Formatter)
-        c.add_argument("logs", nargs="+", metavar="LOG", help="Maneuver log v1 files (CSV), or folders of them")
+        c.add_argument("logs", nargs="+", metavar="LOG",
+                       help="maneuver log files (CSV, MATLAB .mat or Parquet), or folders of them")
         c.add_argument("--aircraft", required=True, metavar="NAME|FILE",
                        help=f"Aircraft file v1 (JSON) the logs belong to, or a built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)})")
         c.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -243,6 +268,20 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", required=True, metavar="OUT", help="CSV file to write")
     v.add_argument("--force", action="store_true", help="replace OUT if it exists")
     v.set_defaults(func=_evaluate)
+
+    cv = sub.add_parser("convert", help="convert maneuver logs between CSV, MAT and Parquet",
+                        description=_CONVERT_DESCRIPTION, formatter_class=_Formatter)
+    cv.add_argument("logs", nargs="+", metavar="LOG", help="maneuver log files (any format), or folders of them")
+    cv.add_argument("--out", required=True, metavar="FILE|DIR",
+                    help="the file to write (one LOG; its suffix .csv, .mat, .parquet or .pq gives the format), "
+                         "or a folder for LOG.<format>")
+    cv.add_argument("--to", choices=("csv", "mat", "parquet"), default=None,
+                    help="the format to write into the --out folder (needed when --out is a folder)")
+    cv.add_argument("--aircraft", default=None, metavar="NAME|FILE",
+                    help="the aircraft file whose controls (d<name>) the logs carry; default: de, da, dr only")
+    cv.add_argument("--force", action="store_true", help="replace files that exist")
+    cv.add_argument("--quiet", action="store_true", help="print only errors")
+    cv.set_defaults(func=_convert)
 
     d = sub.add_parser("demo", help="simulate the default campaign and run it", description=_DEMO_DESCRIPTION, formatter_class=_Formatter)
     d.add_argument("--out", default="demo-output", metavar="DIR", help="output folder (default demo-output)")
@@ -399,13 +438,15 @@ def _token_create(args) -> int:
 
 
 def _log_paths(items) -> list[Path]:
+    from .io.formats import LOG_FORMATS
+
     paths: list[Path] = []
     for item in items:
         p = Path(item)
         if p.is_dir():
-            found = sorted(p.glob("*.csv"))
+            found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in LOG_FORMATS)
             if not found:
-                raise _UsageError(f"{p}: a folder with no .csv logs")
+                raise _UsageError(f"{p}: a folder with no logs ({', '.join(sorted(LOG_FORMATS))})")
             paths.extend(found)
         elif p.exists():
             paths.append(p)
@@ -518,12 +559,13 @@ def _simulate(args) -> int:
 
 
 def _read_logs(paths, aircraft):
-    from .io import LogError, read_maneuver_log
+    from .io import LogError
+    from .io.formats import read_log
 
     logs, failed = [], []
     for path in paths:
         try:
-            logs.append(read_maneuver_log(path, controls=aircraft.controls))
+            logs.append(read_log(path, controls=aircraft.controls))
         except LogError as err:
             failed.append((Path(path).stem, str(err)))
     seen: dict[str, str] = {}
@@ -576,8 +618,9 @@ def _run(args) -> int:
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
-    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "figures",
-                       "inputs", "run.json", "diagnosis.json", "augmented"), args.force)
+    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json",
+                       "coefficients.csv", "validation.csv", "figures", "inputs", "run.json", "diagnosis.json",
+                       "augmented"), args.force)
     logs, failed = _read_logs(paths, aircraft)
     for _, why in failed:
         print(f"ebm run: {why}", file=sys.stderr)
@@ -589,6 +632,51 @@ def _run(args) -> int:
         _diagnose_and_report(result, out, not args.no_figures, say, config)
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
+
+
+def _convert(args) -> int:
+    from .io import LogError
+    from .io.formats import LOG_FORMATS, read_log, write_log
+    from .maneuver import BASE_CONTROLS
+
+    controls = BASE_CONTROLS
+    if args.aircraft:
+        from .io import resolve_aircraft
+
+        controls = resolve_aircraft(args.aircraft).controls
+    paths = _log_paths(args.logs)
+    out = Path(args.out)
+    if out.suffix.lower() in LOG_FORMATS and not out.is_dir():
+        if len(paths) != 1:
+            raise _UsageError(f"--out {out}: a file, but {len(paths)} logs are given; give a folder and --to")
+        if args.to and LOG_FORMATS[out.suffix.lower()] != args.to:
+            raise _UsageError(f"--out {out} --to {args.to}: the suffix asks for {LOG_FORMATS[out.suffix.lower()]}")
+        targets = [(paths[0], out, LOG_FORMATS[out.suffix.lower()])]
+    else:
+        if not args.to:
+            raise _UsageError(f"--out {out}: a folder; say which format to write with --to csv|mat|parquet")
+        if out.exists() and not out.is_dir():
+            raise _UsageError(f"--out {out}: is a file; a folder is needed for several logs")
+        targets = [(p, out / f"{p.stem}.{args.to}", args.to) for p in paths]
+    names = [t for _, t, _ in targets]
+    clash = sorted({str(t) for t in names if names.count(t) > 1} | {str(t) for p, t, _ in targets if t.resolve() == p.resolve()})
+    if clash:
+        raise _UsageError(f"would write {', '.join(clash)} from more than one log, or over its own input")
+    exists = [str(t) for t in names if t.exists()]
+    if exists and not args.force:
+        raise _UsageError(f"{', '.join(exists)}: exists; pass --force to replace")
+    say = (lambda *a: None) if args.quiet else print
+    failed = 0
+    for src, dst, fmt in targets:
+        try:
+            m = read_log(src, controls=controls)
+            write_log(dst, m, fmt)
+        except (LogError, ValueError) as err:
+            print(f"ebm convert: {err}", file=sys.stderr)
+            failed += 1
+            continue
+        say(f"{src} -> {dst} ({m.n} samples, {len(m.channels) + len(m.text)} channels, SI units)")
+    return 1 if failed else 0
 
 
 def _evaluate(args) -> int:

@@ -15,9 +15,9 @@ from ebm.io import (
     format_smoothed,
     jsonable,
     parse_aircraft,
-    parse_maneuver_log,
     validation_table,
 )
+from ebm.io.formats import parse_log
 from ebm.maneuver import Maneuver
 
 from .models import AircraftRow, FitRow, Job, ManeuverResult, ModelRow, TermRow
@@ -42,12 +42,13 @@ def aircraft_from_bytes(data: bytes, source: str) -> Aircraft:
 
 
 def maneuver_from_bytes(data: bytes, source: str, name: str | None, aircraft: Aircraft) -> Maneuver:
-    """Parse an uploaded Maneuver log v1 with the aircraft's controls (raises ebm.io.LogError naming ``source``).
+    """Parse an uploaded maneuver log (CSV, MATLAB .mat or Parquet, told by its content) with the aircraft's
+    controls (raises ebm.io.LogError naming ``source``).
 
     ``name`` (the upload's form field) names the maneuver; else its ``# maneuver:`` metadata, else the file's stem.
     """
     stem = re.sub(r"\.[A-Za-z0-9]+$", "", source.rsplit("/", 1)[-1]) or "maneuver"
-    m = parse_maneuver_log(data, source=source, default_name=stem, controls=aircraft.controls)
+    m = parse_log(data, source=source, default_name=stem, controls=aircraft.controls)
     if name:
         from dataclasses import replace
 

@@ -89,8 +89,8 @@ def _read_limited(upload: UploadFile, limit: int) -> bytes:
 
 @router.post("/{campaign_id}/maneuvers", status_code=202, response_model=UploadAccepted,
              responses={200: {"model": UploadAccepted, "description": "these bytes are already a maneuver here"},
-                        422: {"description": "the file is not a valid Maneuver log v1 (its bytes are kept)"}})
-def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(..., description="Maneuver log v1 CSV"),
+                        422: {"description": "the file is not a valid maneuver log (its bytes are kept)"}})
+def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(..., description="maneuver log: CSV (Maneuver log v1), MATLAB .mat or Parquet"),
                     name: str | None = Form(None, description="maneuver name (default: the log's '# maneuver:' or "
                                                               "the file name)"),
                     _: str = Depends(require(Role.uploader)), session: Session = Depends(get_session)):

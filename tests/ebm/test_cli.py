@@ -206,6 +206,7 @@ def test_run_then_evaluate(simulated, tmp_path, capsys):
     for name in ("model.json", "coefficients.json", "validation.json"):
         assert (res / name).exists()
     assert "Samples per subspace used for modeling" in text and "validation (Theil U" in text
+    _csv_tables_hold_the_json(res)
     pts = tmp_path / "points.csv"
     pts.write_text("alpha [deg],beta [deg],p_hat,q_hat,r_hat,de [deg],da,dr\n3.0,0.5,0,0,0,1.0,0,0\n5.0,-1.0,0.01,0,0,0.5,0,0\n")
     cfile = tmp_path / "C.csv"
@@ -219,6 +220,41 @@ def test_run_then_evaluate(simulated, tmp_path, capsys):
     bad.write_text("alpha,beta\n0.1,0.0\n")
     assert main(["evaluate", str(res / "model.json"), "--points", str(bad), "--out", str(tmp_path / "C2.csv")]) == 1
     assert "p_hat" in capsys.readouterr().err
+
+
+def _csv_tables_hold_the_json(res):
+    """coefficients.csv and validation.csv, read by Python's csv module, carry every term and channel of the
+    JSON tables with the same numbers."""
+    import csv
+    import json
+
+    def num(cell):  # an empty cell is a value the JSON has as null
+        return float(cell) if cell else None
+
+    def rows(name):
+        lines = [line for line in (res / name).read_text().splitlines() if not line.startswith("#")]
+        return list(csv.DictReader(lines))
+
+    coefficients = json.loads((res / "coefficients.json").read_text())
+    got = {(r["subspace"], r["coefficient"], r["term"]): r for r in rows("coefficients.csv")}
+    n = 0
+    for e in coefficients["subspaces"]:
+        for coef, f in e["coefficients"].items():
+            for term, value, se in [("mean", f["mean"], f["mean_se"])] + [(t["term"], t["value"], t["se"])
+                                                                           for t in f["terms"]]:
+                r = got[(e["id"], coef, term)]
+                assert num(r["value"]) == value and num(r["se"]) == se, (r, value, se)
+                assert num(r["alpha_lo [deg]"]) == e["alpha_deg"][0] and num(r["samples"]) == e["samples"]
+                n += 1
+    assert n == len(got) > 0
+    validation = json.loads((res / "validation.json").read_text())
+    got = {(r["maneuver"], r["channel"]): r for r in rows("validation.csv")}
+    want = [(v["maneuver"], ch, c) for v in validation["maneuvers"] for ch, c in v["channels"].items()]
+    assert len(got) == len(want) > 0
+    for man, ch, c in want:
+        r = got[(man, ch)]
+        assert num(r["rms"]) == c["rms"] and num(r["theil"]) == c["theil"]
+    assert got[(want[0][0], "q")]["unit"] == "rad/s" and got[(want[0][0], "V")]["unit"] == "m/s"
 
 
 def test_run_regression_thresholds_reach_the_fits(simulated, tmp_path, capsys):

@@ -130,6 +130,27 @@ def test_bad_log_is_422_with_only_its_bytes_kept_and_a_repeat_is_200(client, tok
     assert _upload(client, up, cid, name, other, name="01-again").status_code == 202
 
 
+def test_mat_and_parquet_uploads_are_estimated_as_their_csv(client, tokens, worker, campaign):
+    """The same log uploaded as CSV, MATLAB .mat and Parquet (three campaigns): the smoothed tables served are
+    the same text."""
+    from ebm.io.formats import format_log
+
+    log = campaign.maneuvers[0].log
+    reader = auth(tokens["reader"])
+    tables = []
+    aircraft_id = client.get(f"{API}/campaigns/{_setup(client, tokens, campaign)}", headers=reader).json()["aircraft_id"]
+    for fmt in ("csv", "mat", "parquet"):
+        r = client.post(f"{API}/campaigns", json={"name": f"as {fmt}", "aircraft_id": aircraft_id},
+                        headers=auth(tokens["admin"]))
+        cid = r.json()["id"]
+        r = _upload(client, tokens["uploader"], cid, f"flight.{fmt}", format_log(log, fmt))
+        assert r.status_code == 202 and r.json()["name"] == log.name, r.text
+        assert worker.drain() == 1
+        mid = r.json()["maneuver_id"]
+        tables.append(client.get(f"{API}/maneuvers/{mid}/smoothed?format=csv", headers=reader).text)
+    assert "\nt [s]," in tables[0] and tables[1] == tables[0] and tables[2] == tables[0]
+
+
 def test_oversized_upload_is_413(client, tokens, campaign, settings):
     cid = _setup(client, tokens, campaign)
     r = _upload(client, tokens["uploader"], cid, "big.csv", b"#" * (settings.max_upload_bytes + 1))

@@ -30,16 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .aircraft import Aircraft, AircraftError, aircraft_from_dict, aircraft_to_dict
-from .builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
-from .maneuver import (
+from ..aircraft import Aircraft, AircraftError, aircraft_from_dict, aircraft_to_dict
+from ..builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
+from ..maneuver import (
     BASE_CONTROLS,
     REQUIRED_CHANNELS,
     Maneuver,
     channel_quantity,
     is_vane,
 )
-from .units import SI_UNIT, UNITS, UnitError, lookup
+from ..units import SI_UNIT, UNITS, UnitError, lookup
 
 __all__ = [
     "LogError",
@@ -66,6 +66,11 @@ __all__ = [
     "write_run",
     "write_figures",
     "coefficients_table",
+    "coefficients_csv",
+    "validation_csv",
+    "maneuver_from_columns",
+    "split_column_name",
+    "check_channels",
     "validation_table",
     "load_model",
     "read_table",
@@ -85,15 +90,18 @@ _BOUNDED_ANGLE = ("phi", "theta")
 class LogError(ValueError):
     """A Maneuver log that cannot be read; the message names file, line and column.
 
-    Attributes ``file``, ``line`` (1-based, or None) and ``column`` (or None)
-    give the same for programs.
+    Attributes ``file``, ``line`` (1-based, or None), ``row`` (the 1-based sample of a file without
+    lines, MAT or Parquet, or None) and ``column`` (or None) give the same for programs.
     """
 
-    def __init__(self, file: str, message: str, line: int | None = None, column: str | None = None):
-        self.file, self.line, self.column = file, line, column
+    def __init__(self, file: str, message: str, line: int | None = None, column: str | None = None,
+                 row: int | None = None):
+        self.file, self.line, self.column, self.row = file, line, column, row
         where = file
         if line is not None:
             where += f", line {line}"
+        if row is not None:
+            where += f", row {row}"
         if column is not None:
             where += f", column '{column}'"
         super().__init__(f"{where}: {message}")
@@ -206,42 +214,12 @@ def parse_maneuver_log(
     names: list[str] = []
     unit_names: list[str | None] = []
     for cell in header:
-        m = _HEADER_RE.match(cell)
-        if not m or not m.group(1):
-            raise LogError(source, f"cannot read the column name '{cell}' (expected 'name' or 'name [unit]')", line=header_line)
-        name, unit = m.group(1), m.group(2)
+        name, unit = split_column_name(cell, source, line=header_line)
         if name in names:
             raise LogError(source, "the column name appears twice", line=header_line, column=name)
         names.append(name)
-        unit_names.append(unit if unit else None)
-
-    extras = [n for n in names if channel_quantity(n, controls) is None]
-    missing = [c + _suggest(c, extras) for c in REQUIRED_CHANNELS if c not in names]
-    for kind, what in (("alpha", "an angle-of-attack vane"), ("beta", "a sideslip vane")):
-        if not any(n.startswith(kind + "_") and is_vane(n) for n in names):
-            close = [n for n in extras if n.lower().startswith(kind)]
-            hint = f" (rename '{close[0]}' to the vane's name in the aircraft file, e.g. '{kind}_r')" if close else ""
-            missing.append(f"{kind}_<id> ({what}){hint}")
-    if missing:
-        raise LogError(
-            source, f"missing required channel{'s' if len(missing) > 1 else ''}: {', '.join(missing)}", line=header_line
-        )
-
-    # units
-    factors: list[float] = []
-    si_units: list[str] = []
-    for name, unit in zip(names, unit_names):
-        quantity = channel_quantity(name, controls)
-        try:
-            if quantity is None:
-                known = None if unit is None else UNITS.get(unit)
-                factors.append(1.0 if known is None else known.factor)
-                si_units.append((unit or "") if known is None else SI_UNIT[known.quantity])
-            else:
-                factors.append(1.0 if unit is None else lookup(unit, quantity).factor)
-                si_units.append(SI_UNIT[quantity])
-        except UnitError as e:
-            raise LogError(source, str(e), line=header_line, column=name) from None
+        unit_names.append(unit)
+    check_channels(names, unit_names, source, controls, line=header_line)
 
     data_lines: list[int] = []
     cells: list[list[str]] = []
@@ -257,17 +235,13 @@ def parse_maneuver_log(
     if len(cells) < 2:
         raise LogError(source, f"has {len(cells)} data row{'s' if len(cells) != 1 else ''}; a maneuver needs at least 2 samples")
 
-    columns: dict[str, np.ndarray] = {}
-    text_cols: dict[str, tuple[str, ...]] = {}
+    columns: dict[str, np.ndarray | tuple[str, ...]] = {}
     for j, name in enumerate(names):
         canonical = channel_quantity(name, controls) is not None
         values = np.empty(len(cells))
-        numeric = True
         for i, row in enumerate(cells):
             s = row[j].strip()
-            if not s:
-                if name == "t" or name in controls:
-                    raise LogError(source, "empty cell; a value is required here", line=data_lines[i], column=name)
+            if not s:  # an empty cell: a missing sample
                 values[i] = math.nan
                 continue
             try:
@@ -275,20 +249,109 @@ def parse_maneuver_log(
             except ValueError:
                 if canonical:
                     raise LogError(source, f"'{s[:40]}' is not a number", line=data_lines[i], column=name) from None
-                numeric = False
+                values = tuple(r[j] for r in cells)  # a text channel, kept as written
                 break
             if canonical and not math.isfinite(v):
+                # in a CSV file NaN and inf are spelled out: a faulty conversion, not a missing sample
                 raise LogError(source, f"'{s}' is not a finite number", line=data_lines[i], column=name)
             values[i] = v
-        if numeric:
-            columns[name] = values * factors[j]
-        else:
-            text_cols[name] = tuple(row[j] for row in cells)
+        columns[name] = values
+    return maneuver_from_columns(columns, unit_names, source, metadata, comments, default_name, controls,
+                                 rows_at=lambda i: {"line": data_lines[i]}, meta_at=lambda k: {"line": meta_lines[k]})
+
+
+def split_column_name(cell: str, source: str, **where) -> tuple[str, str | None]:
+    """``'alpha_r [deg]'`` -> ``('alpha_r', 'deg')``; ``'t'`` -> ``('t', None)``."""
+    m = _HEADER_RE.match(cell)
+    if not m or not m.group(1):
+        raise LogError(source, f"cannot read the column name '{cell}' (expected 'name' or 'name [unit]')", **where)
+    return m.group(1), m.group(2) or None
+
+
+def check_channels(names, unit_names, source: str, controls: Iterable[str] = BASE_CONTROLS, **where) -> list:
+    """Check a log's channel names and units against the contract (required channels present, canonical
+    channels in a known unit of their quantity); returns per channel (factor to SI, SI unit name)."""
+    controls = tuple(controls)
+    extras = [n for n in names if channel_quantity(n, controls) is None]
+    missing = [c + _suggest(c, extras) for c in REQUIRED_CHANNELS if c not in names]
+    for kind, what in (("alpha", "an angle-of-attack vane"), ("beta", "a sideslip vane")):
+        if not any(n.startswith(kind + "_") and is_vane(n) for n in names):
+            close = [n for n in extras if n.lower().startswith(kind)]
+            hint = f" (rename '{close[0]}' to the vane's name in the aircraft file, e.g. '{kind}_r')" if close else ""
+            missing.append(f"{kind}_<id> ({what}){hint}")
+    if missing:
+        raise LogError(source, f"missing required channel{'s' if len(missing) > 1 else ''}: {', '.join(missing)}", **where)
+    out = []
+    for name, unit in zip(names, unit_names):
+        quantity = channel_quantity(name, controls)
+        try:
+            if quantity is None:
+                known = None if unit is None else UNITS.get(unit)
+                out.append((1.0, (unit or "")) if known is None else (known.factor, SI_UNIT[known.quantity]))
+            else:
+                out.append((1.0 if unit is None else lookup(unit, quantity).factor, SI_UNIT[quantity]))
+        except UnitError as e:
+            raise LogError(source, str(e), column=name, **where) from None
+    return out
+
+
+def maneuver_from_columns(
+    columns: Mapping[str, np.ndarray | tuple[str, ...]],
+    unit_names: Iterable[str | None],
+    source: str,
+    metadata: Mapping[str, str] | None = None,
+    comments: Iterable[str] = (),
+    default_name: str | None = None,
+    controls: Iterable[str] = BASE_CONTROLS,
+    rows_at=None,
+    meta_at=None,
+) -> Maneuver:
+    """Validate a log's columns, as read from any file format, into a :class:`~ebm.maneuver.Maneuver` (SI).
+
+    ``columns`` maps each channel name, in the file's order, to its samples as written: numbers (NaN a
+    missing sample) or text; ``unit_names`` gives each channel's unit (None: its SI unit).  Every check of
+    the Maneuver log contract past the cell syntax is made here, so that CSV, MAT and Parquet logs are
+    held to the same rules.  ``rows_at(i)`` and ``meta_at(key)`` say where sample ``i`` and a metadata key
+    sit in the file, as :class:`LogError` keywords (``line`` or ``row``; by default the 1-based row).
+    """
+    controls = tuple(dict.fromkeys((*BASE_CONTROLS, *controls)))
+    rows_at = rows_at or (lambda i: {"row": i + 1})
+    meta_at = meta_at or (lambda key: {})
+    metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
+    names, unit_names = list(columns), list(unit_names)
+    conversions = check_channels(names, unit_names, source, controls)
+    lengths = {len(v) for v in columns.values()}
+    if len(lengths) > 1:
+        counts = ", ".join(f"{n}: {len(v)}" for n, v in columns.items())
+        raise LogError(source, f"the channels differ in length ({counts}); every channel needs one value per sample")
+    n = lengths.pop() if lengths else 0
+    if n < 2:
+        raise LogError(source, f"has {n} sample{'s' if n != 1 else ''}; a maneuver needs at least 2 samples")
+
+    numbers: dict[str, np.ndarray] = {}
+    text_cols: dict[str, tuple[str, ...]] = {}
+    for (name, values), (factor, _) in zip(columns.items(), conversions):
+        canonical = channel_quantity(name, controls) is not None
+        if isinstance(values, tuple):
+            if canonical:
+                raise LogError(source, "holds text; a canonical channel holds numbers", column=name)
+            text_cols[name] = values
+            continue
+        values = np.asarray(values, dtype=float)
+        if canonical:
+            gap = np.flatnonzero(np.isnan(values)) if (name == "t" or name in controls) else np.zeros(0, int)
+            if gap.size:
+                raise LogError(source, "no value (an empty cell or NaN); a value is required here",
+                               column=name, **rows_at(int(gap[0])))
+            inf = np.flatnonzero(np.isinf(values))
+            if inf.size:
+                raise LogError(source, f"{values[inf[0]]} is not a finite number", column=name, **rows_at(int(inf[0])))
+        numbers[name] = values * factor
 
     if "maneuver" in metadata and not _NAME_RE.match(metadata["maneuver"]):
         raise LogError(
             source, f"metadata maneuver = '{metadata['maneuver'][:60]}': a maneuver name is letters, digits and . _ + - "
-            "(it names result files)", line=meta_lines["maneuver"],
+            "(it names result files)", **meta_at("maneuver"),
         )
     if "trim_seconds" in metadata:
         try:
@@ -297,16 +360,18 @@ def parse_maneuver_log(
             trim = math.nan
         if not (math.isfinite(trim) and trim > 0):
             raise LogError(source, f"metadata trim_seconds = '{metadata['trim_seconds']}' must be a positive number of seconds",
-                           line=meta_lines["trim_seconds"])
-    for name in REQUIRED_CHANNELS[1:] + tuple(n for n in columns if is_vane(n)):
-        if name in columns:
-            missing_share = float(np.mean(np.isnan(columns[name])))
+                           **meta_at("trim_seconds"))
+    for name in REQUIRED_CHANNELS[1:] + tuple(c for c in numbers if is_vane(c)):
+        if name in numbers:
+            missing_share = float(np.mean(np.isnan(numbers[name])))
             if missing_share > MAX_MISSING_SHARE:
                 raise LogError(
                     source, f"{missing_share:.0%} of the samples are empty; a required channel may miss at most "
                     f"{MAX_MISSING_SHARE:.0%}", column=name,
                 )
-    t = columns.pop("t")
+        elif name in text_cols:
+            raise LogError(source, "holds text; a required channel holds numbers", column=name)
+    t = numbers.pop("t")
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
@@ -314,29 +379,29 @@ def parse_maneuver_log(
         how = "repeats" if dt[bad[0]] == 0 else "is earlier than"
         raise LogError(
             source, f"t = {t[k]:.6g} s {how} the previous sample's {t[k - 1]:.6g} s; time must strictly increase",
-            line=data_lines[k], column="t",
+            column="t", **rows_at(int(k)),
         )
-    for name in columns:
+    for name in numbers:
         if (is_vane(name) or name in controls or name in _BOUNDED_ANGLE) and unit_names[names.index(name)] in (None, "rad"):
-            a = columns[name]
+            a = numbers[name]
             big = np.flatnonzero(np.abs(a) > math.pi)
             if big.size:
                 i = big[0]
                 raise LogError(
                     source,
                     f"holds {a[i]:.6g} rad, more than pi in magnitude: it looks like degrees; write '{name} [deg]' in the header",
-                    line=data_lines[i], column=name,
+                    column=name, **rows_at(int(i)),
                 )
     return Maneuver(
         name=metadata.get("maneuver") or default_name or Path(source).stem,
         t=t,
-        channels=columns,
-        units={n: si_units[names.index(n)] for n in columns},
+        channels=numbers,
+        units={c: conversions[names.index(c)][1] for c in numbers},
         metadata=metadata,
         comments=tuple(comments),
         text=text_cols,
         source=source,
-        column_order=tuple(n for n in names if n != "t"),
+        column_order=tuple(c for c in names if c != "t"),
         control_names=controls,
     )
 
@@ -580,7 +645,7 @@ def format_smoothed(sh, coefficients=None) -> str:
     maneuver's :class:`~ebm.coefficients.CoefficientHistory` also CX..Cn, CL,
     CD (with sigma_CX..sigma_Cn), p_hat, q_hat, r_hat and alpha_dot.
     """
-    from .states import state_unit
+    from ..states import state_unit
 
     cols: dict[str, np.ndarray] = {"t": sh.t}
     units: dict[str, str] = {"t": "s"}
@@ -613,7 +678,7 @@ def write_innovations(path: str | os.PathLike, sh) -> Path:
 
 def format_innovations(sh) -> str:
     """The innovations table: t, then per channel the innovation ``<ch>`` and its predicted ``sigma_<ch>``."""
-    from .maneuver import channel_quantity
+    from ..maneuver import channel_quantity
 
     cols: dict[str, np.ndarray] = {"t": sh.t}
     units: dict[str, str] = {"t": "s"}
@@ -695,6 +760,53 @@ def validation_table(result) -> dict:
     }
 
 
+def coefficients_csv(table: dict) -> str:
+    """``coefficients.csv``: :func:`coefficients_table` flat, one row per subspace, coefficient and term (the
+    term ``mean`` is the fit's value at the regressor means; each term's value multiplies its regressor
+    minus ``centred_at``), SI units (angles in rad) except the subspace bounds in deg."""
+    cols: dict[str, list] = {k: [] for k in ("alpha_lo", "alpha_hi", "beta_lo", "beta_hi", "samples", "value", "se",
+                                             "partial_F", "R2", "s2", "lack_of_fit")}
+    text: dict[str, list] = {k: [] for k in ("subspace", "coefficient", "term", "centred_at", "status", "adequate")}
+    for e in table["subspaces"]:
+        for coef, f in e["coefficients"].items():
+            rows = [("mean", f["mean"], f["mean_se"], math.nan, "")]
+            rows += [(t["term"], t["value"], t["se"], t["partial_f"],
+                      ";".join(f"{k}={v!r}" for k, v in t["regressor_means"].items())) for t in f["terms"]]
+            for term, value, se, pf, centred in rows:
+                for k, v in (("alpha_lo", e["alpha_deg"][0]), ("alpha_hi", e["alpha_deg"][1]),
+                             ("beta_lo", e["beta_deg"][0]), ("beta_hi", e["beta_deg"][1]), ("samples", e["samples"]),
+                             ("value", value), ("se", se), ("partial_F", pf), ("R2", f["r2"]), ("s2", f["s2"]),
+                             ("lack_of_fit", f["lack_of_fit"])):
+                    cols[k].append(math.nan if v is None else float(v))
+                for k, v in (("subspace", e["id"]), ("coefficient", coef), ("term", term), ("centred_at", centred),
+                             ("status", f["status"]), ("adequate", str(bool(f["adequate"])).lower())):
+                    text[k].append(str(v))
+    order = ["subspace", "alpha_lo", "alpha_hi", "beta_lo", "beta_hi", "samples", "coefficient", "term", "value", "se",
+             "partial_F", "centred_at", "R2", "s2", "lack_of_fit", "adequate", "status"]
+    units = {"alpha_lo": "deg", "alpha_hi": "deg", "beta_lo": "deg", "beta_hi": "deg"}
+    return format_table({k: np.asarray(v, float) for k, v in cols.items()}, units,
+                        {"format": "ebm-coefficients-csv/1", "aircraft": table["aircraft"]}, (), text, order=order)
+
+
+def validation_csv(table: dict) -> str:
+    """``validation.csv``: :func:`validation_table` flat, one row per maneuver and channel (``rms`` in the
+    channel's SI unit, named in ``unit``)."""
+    cols: dict[str, list] = {k: [] for k in ("samples", "rms", "theil", "R2", "stopped_at")}
+    text: dict[str, list] = {k: [] for k in ("maneuver", "held_out", "channel", "unit")}
+    for v in table["maneuvers"]:
+        for ch, c in v["channels"].items():
+            q = channel_quantity(ch)
+            for k, x in (("samples", c["samples"]), ("rms", c["rms"]), ("theil", c["theil"]), ("R2", c["r2"]),
+                         ("stopped_at", v["stopped_at_s"])):
+                cols[k].append(math.nan if x is None else float(x))
+            for k, x in (("maneuver", v["maneuver"]), ("held_out", str(bool(v["held_out"])).lower()), ("channel", ch),
+                         ("unit", SI_UNIT.get(q, "") if q else "")):
+                text[k].append(x)
+    order = ["maneuver", "held_out", "channel", "samples", "rms", "unit", "theil", "R2", "stopped_at"]
+    return format_table({k: np.asarray(v, float) for k, v in cols.items()}, {"stopped_at": "s"},
+                        {"format": "ebm-validation-csv/1"}, (), text, order=order)
+
+
 def write_figures(out_dir: str | os.PathLike, figures: Mapping) -> list[Path]:
     """Save matplotlib figures as ``<stem>.png`` (150 dpi) and close them."""
     import matplotlib.pyplot as plt
@@ -722,10 +834,13 @@ def write_run(out_dir: str | os.PathLike, result, figures: bool = True) -> dict[
         written["innovations"].append(write_innovations(out / "innovations" / f"{sh.name}.csv", sh))
         (out / "smoothed" / f"{sh.name}.csv").unlink(missing_ok=True)
     written["files"].append(write_json(out / "model.json", result.model.to_dict()))
-    written["files"].append(write_json(out / "coefficients.json", coefficients_table(result)))
-    written["files"].append(write_json(out / "validation.json", validation_table(result)))
+    coefficients, validation = coefficients_table(result), validation_table(result)
+    written["files"].append(write_json(out / "coefficients.json", coefficients))
+    written["files"].append(write_json(out / "validation.json", validation))
+    written["files"].append(_write_text(out / "coefficients.csv", coefficients_csv(coefficients)))
+    written["files"].append(_write_text(out / "validation.csv", validation_csv(validation)))
     if figures:
-        from .figures import paper_figures
+        from ..figures import paper_figures
 
         written["figures"] = write_figures(out / "figures", paper_figures(result))
     return written
@@ -740,7 +855,7 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
     log channel the augmented model uses (a step input's schedule).  Returns the paths written."""
     import shutil
 
-    from .diagnosis import output_comparison
+    from ..diagnosis import output_comparison
 
     out = Path(out_dir)
     body = diagnosis.to_dict()
@@ -769,7 +884,7 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
                     f["held_out_output"] = output_comparison(baseline, res)
     written.insert(0, write_json(out / "diagnosis.json", body))
     if figures:
-        from .figures import diagnosis_figures
+        from ..figures import diagnosis_figures
 
         written += write_figures(out / "figures", diagnosis_figures(diagnosis))
     return written
@@ -828,13 +943,15 @@ def read_inputs(results_dir: str | os.PathLike):
         raise ValueError(f"{path}: format {run.get('format') if isinstance(run, dict) else None!r}, "
                          f"expected {RUN_FORMAT!r}")
     aircraft = load_aircraft(root / run["aircraft"])
-    logs = [read_maneuver_log(root / p, controls=aircraft.controls) for p in run["logs"]]
+    from .formats import read_log
+
+    logs = [read_log(root / p, controls=aircraft.controls) for p in run["logs"]]
     return aircraft, logs, tuple(run.get("holdout", ())), dict(run.get("regression", {}))
 
 
 def load_model(path: str | os.PathLike):
     """Read ``model.json`` into an :class:`~ebm.model.AeroModel` (errors name the file)."""
-    from .model import AeroModel, ModelError
+    from ..model import AeroModel, ModelError
 
     path = Path(path)
     try:
