@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .progress import Progress
 from .regression import RegressionConfig
 
 __all__ = ["main", "build_parser"]
@@ -287,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo-output", metavar="DIR", help="output folder (default demo-output)")
     d.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     d.add_argument("--force", action="store_true", help="replace an earlier demo in DIR")
+    d.add_argument("--quiet", action="store_true", help="no progress bars (the summary is still printed)")
     d.set_defaults(func=_demo)
 
     dg = sub.add_parser("diagnose", help="find the physics the model left out", description=_DIAGNOSE_DESCRIPTION,
@@ -296,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="test only these (default: the whole library)")
     dg.add_argument("--no-figures", action="store_true", help="skip the figures")
     dg.add_argument("--force", action="store_true", help="replace an earlier diagnosis.json and augmented/")
+    dg.add_argument("--quiet", action="store_true", help="print only errors (no progress, no summary)")
     dg.set_defaults(func=_diagnose)
 
     env = ("Settings come from the environment: EBM_DATABASE_URL (default sqlite:///<EBM_DATA_DIR>/ebm.sqlite3), "
@@ -341,21 +344,25 @@ def _diagnose(args) -> int:
     _prepare_out(root, ("diagnosis.json", "augmented"), args.force)
     aircraft, logs, holdout, reg = read_inputs(root)
     config = RegressionConfig(**reg)
-    print(f"re-running {len(logs)} maneuvers of {aircraft.name} from {root / 'inputs'}")
-    result = run(logs, aircraft, holdout, config=config, progress=lambda stage, name: print(f"  {stage:12s} {name}"))
-    _diagnose_and_report(result, root, not args.no_figures, print, config, args.hypotheses)
+    say = (lambda *a: None) if args.quiet else print
+    say(f"re-running {len(logs)} maneuvers of {aircraft.name} from {root / 'inputs'}")
+    with Progress(quiet=args.quiet) as progress:
+        result = run(logs, aircraft, holdout, config=config, progress=progress)
+        _diagnose_and_report(result, root, not args.no_figures, say, config, args.hypotheses, progress)
     return 0
 
 
-def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypotheses=None) -> None:
+def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypotheses=None, progress=None) -> None:
     from .diagnosis import DiagnosisConfig, augmented_runs, diagnose
     from .io import write_diagnosis
 
     t0 = time.perf_counter()
     dcfg = DiagnosisConfig() if hypotheses is None else DiagnosisConfig(hypotheses=tuple(hypotheses))
     say("\ndiagnosis (hypotheses fitted on the modeled maneuvers, judged on held-out ones):")
-    d = diagnose(result, dcfg, progress=lambda name: say(f"  {'diagnose':12s} {name}"))
-    aug = augmented_runs(result, d, config, progress=lambda name: say(f"  {'augmented':12s} {name}"))
+    d = diagnose(result, dcfg, progress=progress)
+    aug = augmented_runs(result, d, config, progress=progress)
+    if progress is not None:
+        progress.close()
     write_diagnosis(out, d, result, aug, figures=figures)
     say(f"done in {time.perf_counter() - t0:.0f} s")
     for f in d.findings:
@@ -483,7 +490,9 @@ def _estimate(args) -> int:
         print(f"ebm estimate: {why}", file=sys.stderr)
     failed = len(unreadable)
     tuning = tuning_for(aircraft)
-    for m in logs:
+    progress = Progress(quiet=args.quiet)
+    for k, m in enumerate(logs):
+        progress("estimate", m.name, k, len(logs))
         try:
             t0 = time.perf_counter()
             sh = estimate(m, aircraft, tuning)
@@ -510,6 +519,7 @@ def _estimate(args) -> int:
             for k, (v, s_) in sh.calibration.items()
         )
         say(f"  calibrations (biases in deg or deg/s, scale factors as fractions): {cal}")
+    progress.close()
     say(f"\n{len(paths) - failed} of {len(paths)} maneuvers smoothed; results in {out}")
     return 1 if failed else 0
 
@@ -542,7 +552,9 @@ def _simulate(args) -> int:
     say(f"simulating {args.maneuvers} maneuvers of {aircraft.name} (truth aerodynamics: {aero_name}, seed {args.seed}"
         + (f", effects: {', '.join(map(repr, effects))}" if effects else "") + ")")
     t0 = time.perf_counter()
-    campaign = simulate_campaign(aircraft, TRUTH_AERO[aero_name](), args.maneuvers, args.seed, effects, sensors)
+    with Progress(quiet=args.quiet) as progress:
+        campaign = simulate_campaign(aircraft, TRUTH_AERO[aero_name](), args.maneuvers, args.seed, effects, sensors,
+                                     progress=_integration(progress))
     written = write_campaign(args.out, campaign, force=args.force)
     if args.quiet:
         return 0
@@ -577,12 +589,14 @@ def _read_logs(paths, aircraft):
 
 
 def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
-                    config: RegressionConfig = RegressionConfig(), inputs=None) -> tuple[object, int]:
+                    config: RegressionConfig = RegressionConfig(), inputs=None, progress=None) -> tuple[object, int]:
     from .io import write_inputs, write_run
     from .pipeline import run
 
     t0 = time.perf_counter()
-    result = run(logs, aircraft, holdout, config=config, progress=lambda stage, name: say(f"  {stage:12s} {name}"))
+    result = run(logs, aircraft, holdout, config=config, progress=progress)
+    if progress is not None:
+        progress.close()
     say(f"  {'write':12s} {out}")
     write_run(out, result, figures=figures)
     write_inputs(out, aircraft, logs if inputs is None else inputs, holdout, config)
@@ -626,10 +640,12 @@ def _run(args) -> int:
         print(f"ebm run: {why}", file=sys.stderr)
     say = (lambda *a: None) if args.quiet else print
     say(f"{len(logs)} maneuvers of {aircraft.name}")
-    result, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config,
-                                       inputs=[p for p in paths if p.stem not in {n for n, _ in failed}])
-    if not args.no_diagnose:
-        _diagnose_and_report(result, out, not args.no_figures, say, config)
+    with Progress(quiet=args.quiet) as progress:
+        result, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config,
+                                           inputs=[p for p in paths if p.stem not in {n for n, _ in failed}],
+                                           progress=progress)
+        if not args.no_diagnose:
+            _diagnose_and_report(result, out, not args.no_figures, say, config, progress=progress)
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
 
@@ -703,13 +719,16 @@ def _demo(args) -> int:
     out = Path(args.out)
     _prepare_out(out, ("campaign", "results"), args.force)
     print(f"simulating the default Schweizer 2-32 campaign (seed {args.seed}) into {out / 'campaign'}")
-    campaign = simulate_campaign(seed=args.seed)
-    write_campaign(out / "campaign", campaign, force=True)
-    logs = [m.log for m in campaign.maneuvers]
-    holdout = [m.name for m in campaign.maneuvers if m.program.kind == "stall"][:1]
-    print(f"running estimation, modeling and validation into {out / 'results'} (held out: {', '.join(holdout)})")
-    result, _ = _run_and_report(logs, campaign.aircraft, out / "results", holdout, True, print)
-    _diagnose_and_report(result, out / "results", True, print, RegressionConfig())
+    with Progress(quiet=args.quiet) as progress:
+        campaign = simulate_campaign(seed=args.seed, progress=_integration(progress))
+        progress.close()
+        write_campaign(out / "campaign", campaign, force=True)
+        logs = [m.log for m in campaign.maneuvers]
+        holdout = [m.name for m in campaign.maneuvers if m.program.kind == "stall"][:1]
+        print(f"running estimation, modeling and validation into {out / 'results'} (held out: {', '.join(holdout)})")
+        result, _ = _run_and_report(logs, campaign.aircraft, out / "results", holdout, True, print,
+                                    progress=progress)
+        _diagnose_and_report(result, out / "results", True, print, RegressionConfig(), progress=progress)
     aero = schweizer_2_32_aero()
     print("\nidentified vs true derivatives at subspace centres (|beta| 0-2 deg):")
     print(f"  {'subspace':8s} {'alpha':>6s} {'Cm_q':>15s} {'Cm_de':>15s} {'Cl_p':>15s}")
@@ -741,6 +760,14 @@ def _slope(aero, alpha, coef, var, h=1e-5):
     lo, hi = dict(args), dict(args)
     lo[var], hi[var] = -h, h
     return float((getattr(aero.coefficients(alpha, **hi), coef) - getattr(aero.coefficients(alpha, **lo), coef)) / (2 * h))
+
+
+def _integration(progress):
+    """The campaign simulator's ``(step, steps)`` callback as a progress stage, every 10 % of the steps."""
+    def report(k, n):
+        if k == n or k % max(1, n // 10) == 0:
+            progress("simulate", f"{100 * k // n} % of the integration", k, n)
+    return report
 
 
 class _UsageError(ValueError):

@@ -38,6 +38,7 @@ import numpy as np
 
 from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
 from .hypotheses import LIBRARY, Context, HypothesisFit, affected, make_hypothesis
+from .progress import nested
 from .regression import RegressionConfig, stepwise
 
 __all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
@@ -194,7 +195,8 @@ class _State:
 
 
 def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None) -> Diagnosis:
-    """Diagnose a run (module docstring); ``progress(name)`` is called as each hypothesis starts.
+    """Diagnose a run (module docstring); ``progress(stage, item, done, total)`` (:mod:`ebm.progress`) is
+    called as each hypothesis test and each re-estimation starts.
 
     Claims are made one at a time: the hypothesis with the largest likelihood ratio per degree of freedom among
     the claimable ones is accepted, its augmentation applied (the maneuvers re-estimated with it, or, for
@@ -202,9 +204,18 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
     remaining hypotheses tested again on top of it, so that an effect is not also "explained" by another
     hypothesis that only mimics part of it.
     """
+    tick = progress or (lambda stage, item, done, total: None)
+
+    def test_all(names, stage, state):
+        out = []
+        for k, name in enumerate(names):
+            tick(stage, name, k, len(names))
+            out.append(_test(LIBRARY[name](), state, located, config))
+        return out
+
     located = tuple(locate(result, config.locate))
     state = _State(result.aircraft, list(result.smoothed), list(result.diverged), tuple(result.holdout))
-    tested = [_test(LIBRARY[name](), state, located, config, progress) for name in config.hypotheses]
+    tested = test_all(config.hypotheses, "hypotheses", state)
     accepted: list[Finding] = []
     while tested:
         tested.sort(key=lambda f: (not f.claimed, -f.fit.lr / max(f.fit.dof, 1)))
@@ -215,13 +226,15 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
         H = make_hypothesis(best.effect, best.fit)
         if tested and (H.changes_estimation or H.corrects_coefficients):
             # what the rest were tested on has changed (the estimates, or the coefficients): test them again
+            stage = f"with {H.name}"
             if H.changes_estimation:
-                state = _augment(state, H, best.fit.values, progress)
-                tested = [_test(LIBRARY[f.effect](), state, located, config, progress) for f in tested]
+                state = _augment(state, H, best.fit.values, nested(progress, f"{stage}: re-"))
+                tested = test_all([f.effect for f in tested], stage, state)
             else:  # the filter-based hypotheses do not see the coefficients: only the others change
                 state = dataclasses.replace(state, applied=state.applied + [(H, best.fit.values)])
-                tested = [f if f.layer == "estimation" else _test(LIBRARY[f.effect](), state, located, config, progress)
-                          for f in tested]
+                again = dict(zip((f.effect for f in tested if f.layer != "estimation"),
+                                 test_all([f.effect for f in tested if f.layer != "estimation"], stage, state)))
+                tested = [again.get(f.effect, f) for f in tested]
     findings = tuple(dataclasses.replace(f, rank=k + 1) for k, f in enumerate(accepted + tested))
     acted_on = {c for f in accepted for a in LIBRARY[f.effect].affects for c in _ALIASES.get(a, (a,))}
     unexplained = tuple(e for e in located if np.isfinite(e.p_value) and e.p_value < config.unexplained_p
@@ -272,12 +285,12 @@ def _augment(state: _State, H, theta, progress) -> _State:
     """The state with ``H``'s augmentation applied: every maneuver re-estimated on the augmented aircraft/logs."""
     from .estimation import EstimationError, estimate, tuning_for
 
-    if progress:
-        progress(f"every maneuver again, with {H.name} claimed")
     all_sh = state.smoothed + state.diverged
     aircraft, mans = H.apply(state.aircraft, [sh.maneuver for sh in all_sh], theta)
     ok, bad = [], []
-    for m in mans:
+    for k, m in enumerate(mans):
+        if progress:
+            progress("estimate", m.name, k, len(mans))
         try:
             sh = estimate(m, aircraft, tuning_for(aircraft))
         except EstimationError:
@@ -286,10 +299,8 @@ def _augment(state: _State, H, theta, progress) -> _State:
     return _State(aircraft, ok, bad, state.holdout, state.applied + [(H, theta)])
 
 
-def _test(H, state: _State, located, config: DiagnosisConfig, progress) -> Finding:
+def _test(H, state: _State, located, config: DiagnosisConfig) -> Finding:
     """Fit one hypothesis on the fit maneuvers of ``state`` and judge it on the held-out ones."""
-    if progress:
-        progress(H.name)
     # the maneuvers whose filter diverged are left out of the model, but they are often where an effect
     # shows most: the estimation-layer hypotheses use them too
     everything = state.smoothed + state.diverged
@@ -371,7 +382,8 @@ def _pool(held: list) -> tuple[dict, dict]:
 
 def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
     """For each claimed finding, the run repeated with its augmentation and those claimed before it (in the
-    order they were claimed): {effect: RunResult}.
+    order they were claimed): {effect: RunResult}.  ``progress`` as :func:`ebm.pipeline.run`'s, each stage
+    named after the effect.
 
     Its validation against the baseline's is the output layer's before/after (held-out Theil per channel).
     """
@@ -387,12 +399,11 @@ def augmented_runs(result, diagnosis, config=None, progress=None) -> dict:
         H = make_hypothesis(f.effect, f.fit)
         if not H.augments_run:
             continue
-        if progress:
-            progress(f.effect)
         aircraft, maneuvers = H.apply(aircraft, maneuvers, f.fit.values)
         for k, v in H.run_options().items():
             options[k] = tuple(options.get(k, ())) + tuple(v)
-        out[f.effect] = run(maneuvers, aircraft, result.holdout, config=config, **options)
+        out[f.effect] = run(maneuvers, aircraft, result.holdout, config=config,
+                            progress=nested(progress, f"{f.effect}: "), **options)
     return out
 
 

@@ -52,11 +52,12 @@ class RunResult:
 
 
 def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str] = (), tuning: Tuning | None = None,
-        config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str], None] | None = None,
+        config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str, int, int], None] | None = None,
         inputs: Sequence[str] = ()) -> RunResult:
     """Estimation, modeling and validation of ``maneuvers`` (module docstring).
 
-    ``progress(stage, maneuver)`` is called as each stage of each maneuver starts.  ``inputs`` are log
+    ``progress(stage, maneuver, done, total)`` is called as each stage of each maneuver starts
+    (:mod:`ebm.progress`).  ``inputs`` are log
     channels other than the controls (thrust, a flap) that the regression may use like controls; every
     maneuver must carry them.
 
@@ -73,10 +74,10 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
     if unknown:
         raise RunError(f"--holdout {', '.join(unknown)}: no such maneuver (maneuvers: {', '.join(names)})")
     tuning = tuning_for(aircraft) if tuning is None else tuning
-    say = progress or (lambda stage, name: None)
+    say = progress or (lambda stage, name, done, total: None)
     smoothed, failed, diverged = [], [], []
-    for m in maneuvers:
-        say("estimate", m.name)
+    for k, m in enumerate(maneuvers):
+        say("estimate", m.name, k, len(maneuvers))
         try:
             sh = estimate(m, aircraft, tuning)
         except EstimationError as e:
@@ -88,19 +89,19 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
             continue
         smoothed.append(sh)
     histories = []
-    for sh in smoothed:
-        say("coefficients", sh.name)
+    for k, sh in enumerate(smoothed):
+        say("coefficients", sh.name, k, len(smoothed))
         histories.append(coefficient_history(sh, aircraft, inputs=tuple(inputs)))
     modeled = [h for h in histories if h.maneuver not in holdout]
     if not modeled:
         raise RunError("no maneuver left to model (all failed, diverged or were held out)")
     grid = SubspaceGrid.from_config(aircraft.subspaces)
-    say("model", f"{len(modeled)} maneuvers")
+    say("model", f"{len(modeled)} maneuvers", 0, 1)
     model, parts = identify(modeled, grid, tuple(aircraft.controls) + tuple(inputs), config, aircraft.name)
     counts = grid.count(np.concatenate([h["alpha"] for h in modeled]), np.concatenate([h["beta"] for h in modeled]))
     sims, vals = [], []
-    for sh in smoothed:
-        say("validate", sh.name)
+    for k, sh in enumerate(smoothed):
+        say("validate", sh.name, k, len(smoothed))
         sim = simulate_model(model, aircraft, sh)
         sims.append(sim)
         vals.append(validate(sim, sh.maneuver, held_out=sh.name in holdout))

@@ -199,7 +199,7 @@ class Worker:
         total = 3 * len(maneuvers) + 1
         steps = [0]
 
-        def progress(stage: str, name: str) -> None:
+        def progress(stage: str, name: str, done: int, of: int) -> None:
             steps[0] += 1
             beat.progress(min(0.95, steps[0] / total), f"{stage} {name}")
             beat.check()

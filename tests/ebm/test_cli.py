@@ -112,8 +112,13 @@ def test_estimate_writes_smoothed_and_innovations(simulated, tmp_path, capsys):
     out, _ = simulated
     res = tmp_path / "est"
     code = main(["estimate", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res)])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert code == 0
+    # progress: not a terminal here, so one plain line per maneuver on stderr, none in the summary
+    progress = [line.split() for line in captured.err.splitlines()]
+    assert [p[:3] for p in progress] == [["estimate", "1/2", "01-elevator-pumping"], ["estimate", "2/2", "02-dutch-roll"]]
+    assert "estimate  " not in text
     for name in ("01-elevator-pumping", "02-dutch-roll"):
         sm = read_truth(res / "smoothed" / f"{name}.csv")
         assert {"t", "u", "q0", "X", "N_ddot", "b_r", "beta_r_bias", "sigma_M", "alpha", "beta", "V"} <= set(sm)
