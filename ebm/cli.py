@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .io import write_report
 from .progress import Progress
 from .regression import RegressionConfig
 
@@ -82,6 +83,7 @@ Writes the results folder
   OUT/validation.json             per maneuver and channel: RMS, Theil U, R^2
   OUT/coefficients.csv, OUT/validation.csv   the same two tables flat, one row per term / channel
   OUT/figures/*.png               the paper's figures 1-10 (and the diagnosis')
+  OUT/report.html                 all of it on one self-contained page (figures embedded; open it in a browser)
   OUT/inputs/, OUT/run.json       the logs (bytes unchanged), the aircraft file and the settings
   OUT/diagnosis.json              the diagnosis of missing physics (see 'ebm diagnose';
                                   --no-diagnose skips it), augmented/<effect>/ per claimed effect
@@ -349,6 +351,7 @@ def _diagnose(args) -> int:
     with Progress(quiet=args.quiet) as progress:
         result = run(logs, aircraft, holdout, config=config, progress=progress)
         _diagnose_and_report(result, root, not args.no_figures, say, config, args.hypotheses, progress)
+    say(f"report: {write_report(root, result)}")
     return 0
 
 
@@ -634,7 +637,7 @@ def _run(args) -> int:
     out = Path(args.out)
     _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json",
                        "coefficients.csv", "validation.csv", "figures", "inputs", "run.json", "diagnosis.json",
-                       "augmented"), args.force)
+                       "augmented", "report.html"), args.force)
     logs, failed = _read_logs(paths, aircraft)
     for _, why in failed:
         print(f"ebm run: {why}", file=sys.stderr)
@@ -646,6 +649,7 @@ def _run(args) -> int:
                                            progress=progress)
         if not args.no_diagnose:
             _diagnose_and_report(result, out, not args.no_figures, say, config, progress=progress)
+    say(f"report: {write_report(out, result, diagnosed=not args.no_diagnose)}")
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
 
@@ -729,6 +733,7 @@ def _demo(args) -> int:
         result, _ = _run_and_report(logs, campaign.aircraft, out / "results", holdout, True, print,
                                     progress=progress)
         _diagnose_and_report(result, out / "results", True, print, RegressionConfig(), progress=progress)
+    print(f"report: {write_report(out / 'results', result)} (open it in a browser)")
     aero = schweizer_2_32_aero()
     print("\nidentified vs true derivatives at subspace centres (|beta| 0-2 deg):")
     print(f"  {'subspace':8s} {'alpha':>6s} {'Cm_q':>15s} {'Cm_de':>15s} {'Cl_p':>15s}")

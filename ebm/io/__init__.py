@@ -53,6 +53,7 @@ __all__ = [
     "write_aircraft",
     "write_inputs",
     "write_diagnosis",
+    "write_report",
     "read_inputs",
     "jsonable",
     "write_json",
@@ -888,6 +889,22 @@ def write_diagnosis(out_dir: str | os.PathLike, diagnosis, baseline=None, augmen
 
         written += write_figures(out / "figures", diagnosis_figures(diagnosis))
     return written
+
+
+def write_report(out_dir: str | os.PathLike, result, diagnosed: bool = True) -> Path:
+    """``report.html``: the self-contained page of :mod:`ebm.report` for the run ``result`` written in
+    ``out_dir``, with the figures of ``out_dir/figures/`` embedded and, when ``diagnosed``, the diagnosis of
+    ``out_dir/diagnosis.json``.  Returns its path."""
+    from ..report import render_report, report_facts
+
+    out = Path(out_dir)
+    diagnosis = None
+    if diagnosed and (out / "diagnosis.json").is_file():
+        diagnosis = json.loads((out / "diagnosis.json").read_text(encoding="utf-8"))
+    figures = {p.stem: p.read_bytes() for p in sorted((out / "figures").glob("*.png"))}
+    facts = report_facts(result, jsonable(coefficients_table(result)), jsonable(validation_table(result)), diagnosis,
+                         figures)
+    return _write_text(out / "report.html", render_report(facts))
 
 
 RUN_FORMAT = "ebm-run/1"

@@ -302,7 +302,8 @@ def test_demo_leaves_the_whole_results_folder(tmp_path, capsys):
     assert main(["demo", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     for p in ("campaign/aircraft.json", "results/model.json", "results/coefficients.json", "results/validation.json",
-              "results/diagnosis.json", "results/run.json", "results/inputs/aircraft.json"):
+              "results/diagnosis.json", "results/run.json", "results/inputs/aircraft.json", "results/report.html",
+              "results/coefficients.csv", "results/validation.csv"):
         assert (out / p).exists(), p
     assert len(list((out / "results" / "figures").glob("fig*.png"))) == 11
     assert len(list((out / "results" / "smoothed").glob("*.csv"))) == 16
