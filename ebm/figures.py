@@ -255,3 +255,51 @@ def _loops_figure(f):
     fig.suptitle(f"{f.effect}: hysteresis loops, held-out {f.loops[chans[0]][0]}", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def png_bytes(figures, dpi: int = 150) -> dict[str, bytes]:
+    """{stem: PNG bytes} of matplotlib figures (each closed after)."""
+    import io
+
+    out = {}
+    for stem, fig in figures.items():
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        plt.close(fig)
+        out[stem] = buf.getvalue()
+    return out
+
+
+def subspace_figure(model, subspace: str, points: int = 121):
+    """The static coefficients of one subspace and its neighbours: CL, CD and Cm of ``model`` at zero rates and
+    controls over alpha, at the subspace's centre |beta|, the subspace's alpha band shaded.  Built on a bare
+    :class:`matplotlib.figure.Figure` (no pyplot state), so a web server may draw it in any thread."""
+    from matplotlib.figure import Figure
+
+    g = model.grid
+    where = [(i, j) for i in range(g.shape[0]) for j in range(g.shape[1]) if g.subspace_id(i, j) == subspace]
+    if not where:
+        raise ValueError(f"no subspace {subspace!r} in the model's grid")
+    i, j = where[0]
+    a_lo, a_hi = g.alpha_edges[j], g.alpha_edges[j + 1]
+    b_mid = 0.5 * (g.beta_edges[i] + g.beta_edges[i + 1])
+    width = a_hi - a_lo
+    alpha = np.linspace(max(g.alpha_edges[0], a_lo - width), min(g.alpha_edges[-1], a_hi + width), points)
+    pts = {"alpha": alpha, "beta": np.full_like(alpha, b_mid)}
+    for v in model.variables:
+        if v not in pts:
+            pts[v] = np.zeros_like(alpha)
+    C = model.evaluate(pts)
+    fig = Figure(figsize=(6.4, 5.6))
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, coef in zip(axes, ("CL", "CD", "Cm")):
+        ax.axvspan(np.degrees(a_lo), np.degrees(a_hi), color="#d8e6f3", label=f"subspace {subspace}")
+        ax.plot(np.degrees(alpha), C[coef], color="#1f4e79")
+        ax.set_ylabel(f"{coef} [-]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(f"Static coefficients through {subspace} (|beta| {np.degrees(b_mid):.1f} deg, rates and "
+                      "controls zero)", fontsize=9)
+    axes[-1].set_xlabel("alpha [deg]")
+    fig.tight_layout()
+    return fig

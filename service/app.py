@@ -6,12 +6,14 @@ import logging
 import threading
 import uuid
 from contextlib import asynccontextmanager
+from urllib.parse import quote
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, RedirectResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from . import pages
 from .db import make_engine, make_sessionmaker, migrate
 from .routes import aircraft, campaigns, health, jobs, maneuvers, models
 from .settings import Settings
@@ -55,9 +57,18 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
                               "durable queue, identify coefficient models per alpha/beta subspace and query them.")
     app.state.settings = settings
 
+    @app.exception_handler(pages.LoginRequired)
+    async def _login(request: Request, exc: pages.LoginRequired):
+        return RedirectResponse(f"/login?next={quote(exc.path)}", status_code=303)
+
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):
         msg = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        if not request.url.path.startswith(API_PREFIX + "/") and request.url.path not in ("/docs", "/openapi.json"):
+            # a page: the same message, as a page a person reads
+            return pages.templates.TemplateResponse(request, "error.html.j2", {"status": exc.status_code, "message": msg,
+                                                                               "role": None, "refresh": None},
+                                                    status_code=exc.status_code)
         if exc.status_code == 404 and msg == "Not Found":
             msg = f"no route {request.method} {request.url.path} (the API is under {API_PREFIX}; see /docs)"
         if exc.status_code == 405:
@@ -82,4 +93,5 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
 
     for r in (health, aircraft, campaigns, maneuvers, jobs, models):
         app.include_router(r.router, prefix=API_PREFIX)
+    app.include_router(pages.router)
     return app

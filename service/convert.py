@@ -22,7 +22,7 @@ from ebm.maneuver import Maneuver
 
 from .models import AircraftRow, FitRow, Job, ManeuverResult, ModelRow, TermRow
 
-__all__ = ["aircraft_from_bytes", "maneuver_from_bytes", "estimation_row", "model_rows", "fit_public",
+__all__ = ["aircraft_from_bytes", "maneuver_from_bytes", "estimation_row", "report_html", "coefficients_of", "model_rows", "fit_public",
            "job_public", "table_json", "utc", "dumps", "aircraft_public"]
 
 
@@ -54,6 +54,21 @@ def maneuver_from_bytes(data: bytes, source: str, name: str | None, aircraft: Ai
 
         m = replace(m, name=name)
     return m
+
+
+def report_html(result, diagnosis=None) -> str:
+    """The report page of ``ebm run`` (:mod:`ebm.report`) for a model's RunResult, with the paper's figures and,
+    when the model was diagnosed, the diagnosis and its figures embedded."""
+    from ebm.figures import diagnosis_figures, paper_figures, png_bytes
+    from ebm.report import render_report, report_facts
+
+    figures = png_bytes(paper_figures(result))
+    body = None
+    if diagnosis is not None:
+        figures.update(png_bytes(diagnosis_figures(diagnosis)))
+        body = jsonable(diagnosis.to_dict())
+    return render_report(report_facts(result, jsonable(coefficients_table(result)), jsonable(validation_table(result)),
+                                      body, figures))
 
 
 def estimation_row(maneuver_id: int, job_id: int, sh, coefficients=None) -> ManeuverResult:
@@ -101,6 +116,26 @@ def fit_public(row: FitRow) -> dict:
         "terms": [{"term": t.term, "value": t.value, "se": t.se, "partial_f": t.partial_f,
                    "regressor_means": json.loads(t.regressor_means)} for t in row.terms],
     }
+
+
+def coefficients_of(session, model: ModelRow) -> dict:
+    """A model's stored fits as the ``coefficients.json`` object of ``ebm run`` (what
+    :func:`ebm.io.coefficients_csv` flattens); subspaces in the order their fits were stored."""
+    from sqlalchemy import select
+    from sqlalchemy.orm import selectinload
+
+    rows = session.execute(select(FitRow).where(FitRow.model_id == model.id).options(selectinload(FitRow.terms))
+                           .order_by(FitRow.id)).scalars().all()
+    subspaces: dict[str, dict] = {}
+    for row in rows:
+        f = fit_public(row)
+        entry = subspaces.setdefault(row.subspace, {"id": row.subspace, "alpha_deg": f["alpha_deg"],
+                                                    "beta_deg": f["beta_deg"], "samples": row.samples,
+                                                    "coefficients": {}})
+        entry["coefficients"][row.coefficient] = {k: v for k, v in f.items()
+                                                  if k not in ("subspace", "alpha_deg", "beta_deg", "coefficient")}
+    aircraft = json.loads(model.model_json).get("aircraft", "") if model.model_json else ""
+    return {"format": "ebm-coefficients/1", "aircraft": aircraft, "subspaces": list(subspaces.values())}
 
 
 def job_public(job: Job) -> dict:

@@ -6,6 +6,7 @@ import enum
 from datetime import datetime, timezone
 
 from sqlalchemy import Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, UniqueConstraint
+from sqlalchemy import false as sa_false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 __all__ = ["Base", "Blob", "AircraftRow", "Campaign", "ManeuverRow", "ManeuverResult", "ModelRow", "FitRow",
@@ -105,6 +106,9 @@ class ModelRow(Base):
     model_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     subspaces_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     validation_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    diagnose: Mapped[bool] = mapped_column(Boolean, default=False, server_default=sa_false())  # asked for a diagnosis
+    diagnosis_json: Mapped[str | None] = mapped_column(Text, nullable=True)  # diagnosis.json, when asked for
+    report_html: Mapped[str | None] = mapped_column(Text, nullable=True)  # report.html of ebm run
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     fits: Mapped[list["FitRow"]] = relationship(order_by="FitRow.id", viewonly=True)
 

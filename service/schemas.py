@@ -37,6 +37,8 @@ class ModelCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     holdout: list[str] = Field(default_factory=list, description="maneuver names to validate on but not model")
     options: ModelOptions = Field(default_factory=ModelOptions)
+    diagnose: bool = Field(False, description="also diagnose missing physics (minutes more; the diagnosis and its "
+                                              "figures go into the model's report)")
 
 
 class UploadAccepted(BaseModel):

@@ -23,11 +23,12 @@ from ebm.aircraft import AircraftError
 from ebm.coefficients import coefficient_history
 from ebm.estimation import EstimationError, estimate, tuning_for
 from ebm.io import LogError
+from ebm.diagnosis import DiagnosisConfig, diagnose
 from ebm.pipeline import RunError, run
 from ebm.regression import RegressionConfig
 
 from . import queue
-from .convert import aircraft_from_bytes, estimation_row, maneuver_from_bytes, model_rows
+from .convert import aircraft_from_bytes, dumps, estimation_row, maneuver_from_bytes, model_rows, report_html
 from .models import (
     AircraftRow,
     Campaign,
@@ -182,6 +183,7 @@ class Worker:
             inputs = [(m.id, m.name, m.filename or f"maneuver-{m.id}.csv", load_blob(s, m.sha256)) for m in use]
             holdout = json.loads(model.holdout)
             options = json.loads(model.options)
+            wants_diagnosis = bool(model.diagnose)
         if not inputs:
             raise JobFailed(f"campaign {campaign.id} has no estimated maneuver to model "
                             f"({len(mans)} uploaded; see their estimation jobs)")
@@ -196,7 +198,8 @@ class Worker:
             config = RegressionConfig(**options)
         except (LogError, TypeError, ValueError) as e:
             raise JobFailed(str(e)) from None
-        total = 3 * len(maneuvers) + 1
+        # progress steps: estimate, coefficients and validate per maneuver, the model, each hypothesis tested
+        total = 3 * len(maneuvers) + 1 + (len(DiagnosisConfig().hypotheses) if wants_diagnosis else 0)
         steps = [0]
 
         def progress(stage: str, name: str, done: int, of: int) -> None:
@@ -208,6 +211,12 @@ class Worker:
             result = run(maneuvers, aircraft, holdout, config=config, progress=progress)
         except RunError as e:
             raise JobFailed(str(e)) from None
+        diagnosis = None
+        if wants_diagnosis:
+            diagnosis = diagnose(result, progress=progress)
+        beat.progress(0.97, "report")
+        beat.check()
+        report = report_html(result, diagnosis)
         beat.stop()
         with self.sessions() as s:
             try:
@@ -218,6 +227,8 @@ class Worker:
                     s.execute(delete(TermRow).where(TermRow.fit_id.in_(old)))
                     s.execute(delete(FitRow).where(FitRow.model_id == model.id))
                 model.maneuver_ids = json.dumps([i for i, _, _, _ in inputs])
+                model.diagnosis_json = None if diagnosis is None else dumps(diagnosis.to_dict())
+                model.report_html = report
                 rows = model_rows(model, result)
                 for fit, _ in rows:
                     s.add(fit)

@@ -810,15 +810,14 @@ def validation_csv(table: dict) -> str:
 
 def write_figures(out_dir: str | os.PathLike, figures: Mapping) -> list[Path]:
     """Save matplotlib figures as ``<stem>.png`` (150 dpi) and close them."""
-    import matplotlib.pyplot as plt
+    from ..figures import png_bytes
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for stem, fig in figures.items():
+    for stem, data in png_bytes(figures).items():
         p = out / f"{stem}.png"
-        fig.savefig(p, dpi=150)
-        plt.close(fig)
+        p.write_bytes(data)
         paths.append(p)
     return paths
 

@@ -66,7 +66,7 @@ def get_campaign(campaign_id: int, _: str = Depends(require(Role.reader)),
             "health": results[m.id].health if m.id in results else None,
         } for m in mans],
         "models": [{"id": m.id, "holdout": json.loads(m.holdout), "options": json.loads(m.options),
-                    "created_at": utc(m.created_at),
+                    "diagnose": bool(m.diagnose), "created_at": utc(m.created_at),
                     "job_id": last[("model", m.id)].id if ("model", m.id) in last else None,
                     "state": last[("model", m.id)].state if ("model", m.id) in last else None} for m in models],
         "jobs": [job_public(j) for j in jobs],
@@ -96,13 +96,23 @@ def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(
                     _: str = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
     """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
     settings = request.app.state.settings
-    campaign = get_or_404(session, Campaign, campaign_id, "campaign")
     data = _read_limited(file, settings.max_upload_bytes)
-    filename = (file.filename or "upload.csv").replace("\\", "/").rsplit("/", 1)[-1][:255]
+    accepted = accept_upload(session, settings, campaign_id, data, file.filename, name)
+    if accepted.existing:
+        return JSONResponse(accepted.model_dump(), status_code=200)
+    return accepted
+
+
+def accept_upload(session: Session, settings, campaign_id: int, data: bytes, filename: str | None,
+                  name: str | None) -> UploadAccepted:
+    """Keep an uploaded log's bytes, parse it and queue its estimation (the API's and the pages' upload).
+    ``existing`` is true when the campaign already has these bytes.  Raises HTTPException 404, 409 or 422."""
+    campaign = get_or_404(session, Campaign, campaign_id, "campaign")
+    filename = (filename or "upload.csv").replace("\\", "/").rsplit("/", 1)[-1][:255]
     digest = store_blob(session, data, filename)  # committed before anything can fail
     existing = _existing(session, campaign_id, digest)
     if existing is not None:
-        return JSONResponse(existing.model_dump(), status_code=200)
+        return existing
     ac_row = session.get(AircraftRow, campaign.aircraft_id)
     try:
         aircraft = aircraft_from_bytes(load_blob(session, ac_row.sha256), f"aircraft {ac_row.id}")
@@ -125,7 +135,7 @@ def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(
         session.rollback()
         existing = _existing(session, campaign_id, digest)
         if existing is not None:
-            return JSONResponse(existing.model_dump(), status_code=200)
+            return existing
         raise HTTPException(409, f"campaign {campaign_id} already has a maneuver named {m.name!r}; "
                                  f"pass another 'name' with the upload") from None
     return UploadAccepted(maneuver_id=row.id, job_id=job.id, name=row.name, sha256=digest, existing=False)
@@ -145,6 +155,11 @@ def _existing(session: Session, campaign_id: int, digest: str) -> UploadAccepted
 def create_model(campaign_id: int, body: ModelCreate, request: Request, _: str = Depends(require(Role.uploader)),
                  session: Session = Depends(get_session)):
     """Queue modeling and validation over the campaign's estimated maneuvers (it waits for pending estimates)."""
+    return queue_model(session, request.app.state.settings, campaign_id, body)
+
+
+def queue_model(session: Session, settings, campaign_id: int, body: ModelCreate) -> ModelAccepted:
+    """Queue a model of the campaign (the API's and the pages'); raises HTTPException 404, 409 or 422."""
     get_or_404(session, Campaign, campaign_id, "campaign")
     names = set(session.execute(select(ManeuverRow.name).where(ManeuverRow.campaign_id == campaign_id)).scalars())
     if not names:
@@ -154,9 +169,9 @@ def create_model(campaign_id: int, body: ModelCreate, request: Request, _: str =
         raise HTTPException(422, f"holdout {', '.join(unknown)}: no such maneuver in campaign {campaign_id} "
                                  f"(maneuvers: {', '.join(sorted(names))})")
     row = ModelRow(campaign_id=campaign_id, holdout=json.dumps(body.holdout),
-                   options=json.dumps(body.options.model_dump()), created_at=utcnow())
+                   options=json.dumps(body.options.model_dump()), diagnose=body.diagnose, created_at=utcnow())
     session.add(row)
     session.flush()
-    job = queue.enqueue(session, JobKind.model, model_id=row.id, max_attempts=request.app.state.settings.max_attempts)
+    job = queue.enqueue(session, JobKind.model, model_id=row.id, max_attempts=settings.max_attempts)
     session.commit()
     return ModelAccepted(model_id=row.id, job_id=job.id)
