@@ -311,6 +311,12 @@ def test_demo_leaves_the_whole_results_folder(tmp_path, capsys):
     assert "identified vs true derivatives" in text
     # the default campaign hides no effect: nothing may be claimed
     assert json.loads((out / "results" / "diagnosis.json").read_text())["claimed"] == []
+    # the report: every section, every figure embedded, nothing fetched
+    html = (out / "results" / "report.html").read_text()
+    for section in ("summary", "subspaces", "figures", "coefficients", "validation", "diagnosis"):
+        assert f'<section id="{section}">' in html, section
+    pngs = len(list((out / "results" / "figures").glob("*.png")))
+    assert html.count('src="data:image/png;base64,') == pngs and "<script" not in html and 'src="http' not in html
 
 
 def test_run_keeps_its_inputs_and_diagnose_finds_a_concealed_vane_lag(tmp_path, capsys):
