@@ -32,7 +32,7 @@ from .coefficients import COEFFICIENTS
 from .frames import quat_normalize
 from .model import AeroModel
 
-__all__ = ["Simulation", "simulate_model"]
+__all__ = ["Simulation", "simulate_model", "fly_model"]
 
 
 @dataclass(frozen=True)
@@ -49,23 +49,42 @@ class Simulation:
     message: str
 
 
-def _controls_at(maneuver, names, t):
-    return {c: np.interp(t, maneuver.t, maneuver[c]) for c in names}
+def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=None, layout=None,
+              substeps: int = 2) -> tuple[np.ndarray, float | None, str]:
+    """Fly ``model`` from state ``x0`` through the sample times ``t`` [s] with the given control histories.
 
+    Parameters
+    ----------
+    x0 : ndarray, shape (n,)
+        Estimation-layout state at ``t[0]`` (``layout``, default the aircraft's);
+        its kinematic part (u, v, w, p, q, r, quaternion, z) starts the flight,
+        the rest (calibrations) is carried into every output state unchanged.
+    controls : mapping of name -> ndarray
+        Control histories [rad] sampled at ``control_t`` (default ``t``), linear between samples.
+    substeps : int
+        Fourth-order Runge-Kutta steps per interval of ``t``.
 
-def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) -> Simulation:
-    """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state."""
-    S = sh.layout
+    Returns
+    -------
+    xs : ndarray, shape (N, n)
+        The states at ``t`` with X..N from the model (the Gauss-Markov derivative
+        states zero); NaN rows after the flight left the envelope.
+    stopped_at : float or None
+        The last time inside the envelope (V >= 3 m/s, |alpha| <= 90 deg, finite), or None.
+    message : str
+    """
+    S = aircraft.layout if layout is None else layout
     params = dynamics.DynamicsParams.from_aircraft(aircraft, S)
-    mm = measurements.measurement_model(aircraft, sh.channels, S)
-    m = sh.maneuver
-    controls = tuple(c for c in model.controls if c in m)
+    t = np.asarray(t, dtype=float)
+    tc = t if control_t is None else np.asarray(control_t, dtype=float)
+    ctrl = {c: np.asarray(v, dtype=float) for c, v in controls.items()}
+    x_base = np.asarray(x0, dtype=float)
     b, c_ = aircraft.span, aircraft.chord
     kin = slice(0, S.ZPOS + 1)
 
-    def full_state(xk, t, alpha_dot):
-        """The estimation-layout state with X..N from the model at (xk, t)."""
-        x = sh.x[0].copy()  # calibrations (random constants) from the smoother
+    def full_state(xk, tk, alpha_dot):
+        """The estimation-layout state with X..N from the model at (xk, tk)."""
+        x = x_base.copy()  # calibrations (random constants) carried through
         x[kin] = xk
         u, v, w = xk[S.VEL]
         p, q, r = xk[S.RATES]
@@ -74,7 +93,7 @@ def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) 
         pts = {"alpha": np.arctan2(w, u), "beta": np.arcsin(np.clip(v / V, -1, 1)),
                "p_hat": p * b / (2 * V), "q_hat": q * c_ / (2 * V), "r_hat": r * b / (2 * V),
                "alpha_dot_hat": alpha_dot * c_ / (2 * V)}
-        pts.update({k: float(v_) for k, v_ in _controls_at(m, controls, t).items()})
+        pts.update({k: float(np.interp(tk, tc, v_)) for k, v_ in ctrl.items()})
         C = model.evaluate_one({k: float(v_) for k, v_ in pts.items()})
         coeffs = np.array([C[k] for k in COEFFICIENTS])
         x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft)
@@ -84,13 +103,13 @@ def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) 
 
     uses_alpha_dot = "alpha_dot_hat" in model.variables
 
-    def rates(xk, t):
-        x = full_state(xk, t, 0.0)
+    def rates(xk, tk):
+        x = full_state(xk, tk, 0.0)
         xd = dynamics.f(0.0, x, None, params)
         if uses_alpha_dot:
             u, _, w = xk[S.VEL]
             ud, _, wd = xd[S.VEL]
-            x = full_state(xk, t, (u * wd - w * ud) / (u * u + w * w))
+            x = full_state(xk, tk, (u * wd - w * ud) / (u * u + w * w))
             xd = dynamics.f(0.0, x, None, params)
         return xd[kin], x
 
@@ -99,10 +118,9 @@ def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) 
         V = np.sqrt(u * u + v * v + w * w)
         return bool(np.all(np.isfinite(xk)) and V >= 3.0 and abs(np.arctan2(w, u)) <= np.pi / 2)
 
-    t = sh.t
     N = t.size
     xs = np.full((N, S.n), np.nan)
-    xk = sh.x[0, kin].copy()
+    xk = x_base[kin].copy()
     stopped, message = None, "flew the whole maneuver"
     with np.errstate(all="ignore"):  # a model that blows up is detected below and reported, not warned about
         for k in range(N):
@@ -127,6 +145,18 @@ def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) 
                     break
                 xk[S.QUAT] = quat_normalize(xk[S.QUAT])
                 tt += h
+    return xs, stopped, message
+
+
+def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) -> Simulation:
+    """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state."""
+    S = sh.layout
+    mm = measurements.measurement_model(aircraft, sh.channels, S)
+    m = sh.maneuver
+    controls = {c: m[c] for c in model.controls if c in m}
+    t = sh.t
+    N = t.size
+    xs, stopped, message = fly_model(model, aircraft, sh.x[0], t, controls, control_t=m.t, layout=S, substeps=substeps)
     good = np.isfinite(xs).all(axis=1)
     y = np.full((N, mm.n), np.nan)
     if good.any():
