@@ -29,10 +29,10 @@ from . import dynamics, measurements
 from .aircraft import Aircraft
 from .atmosphere import density
 from .coefficients import COEFFICIENTS
-from .frames import quat_normalize
+from .frames import quat_from_euler, quat_normalize
 from .model import AeroModel
 
-__all__ = ["Simulation", "simulate_model", "fly_model"]
+__all__ = ["Simulation", "simulate_model", "fly_model", "trim_model", "ModelTrim"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,86 @@ class Simulation:
     channels: tuple[str, ...]
     stopped_at: float | None
     message: str
+
+
+def _with_model_forces(model: AeroModel, aircraft: Aircraft, S, x_base, xk, control_values, alpha_dot) -> np.ndarray:
+    """``x_base`` with the kinematic states ``xk`` and X..N from the model there (controls [rad], alpha_dot [rad/s])."""
+    b, c_ = aircraft.span, aircraft.chord
+    x = x_base.copy()  # calibrations (random constants) carried through
+    x[0:S.ZPOS + 1] = xk
+    u, v, w = xk[S.VEL]
+    p, q, r = xk[S.RATES]
+    V = float(np.sqrt(u * u + v * v + w * w))
+    rho = float(density(-xk[S.ZPOS], check=False))
+    pts = {"alpha": np.arctan2(w, u), "beta": np.arcsin(np.clip(v / V, -1, 1)),
+           "p_hat": p * b / (2 * V), "q_hat": q * c_ / (2 * V), "r_hat": r * b / (2 * V),
+           "alpha_dot_hat": alpha_dot * c_ / (2 * V)}
+    pts.update(control_values)
+    C = model.evaluate_one({k: float(v_) for k, v_ in pts.items()})
+    coeffs = np.array([C[k] for k in COEFFICIENTS])
+    x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft)
+    x[S.GM.start:S.GM.stop][1::3] = 0.0  # the derivative states play no part here
+    x[S.GM.start:S.GM.stop][2::3] = 0.0
+    return x
+
+
+@dataclass(frozen=True)
+class ModelTrim:
+    """A steady wings-level straight flight of an identified model: ``x`` the estimation-layout state
+    (calibrations zero), ``controls`` [rad], ``alpha``, ``theta`` [rad], ``V`` [m/s], ``h`` [m];
+    ``residual`` the largest |u_dot|, |w_dot| [m/s^2] or |q_dot| [rad/s^2] left."""
+
+    x: np.ndarray
+    controls: dict
+    alpha: float
+    theta: float
+    V: float
+    h: float
+    residual: float
+
+
+def trim_model(model: AeroModel, aircraft: Aircraft, V: float, h: float, layout=None, guess_alpha: float = 0.08) -> ModelTrim:
+    """Trim ``model`` for steady wings-level flight at true airspeed ``V`` [m/s] and altitude ``h`` [m].
+
+    Solves alpha, elevator and pitch attitude for zero u_dot, w_dot, q_dot with
+    zero sideslip, rates and other controls (no thrust: a glide, or level
+    flight where the model's CX holds the thrust).  The lateral equations are
+    not trimmed: a folded model's lateral coefficients need not vanish at zero
+    sideslip, so a small lateral drift may remain.
+
+    Raises
+    ------
+    ValueError
+        The solver found no trim (names V, h and where it stopped); the model has no 'de'.
+    """
+    from scipy import optimize
+
+    S = aircraft.layout if layout is None else layout
+    if "de" not in model.variables:
+        raise ValueError("the model does not use 'de': it cannot be trimmed in pitch")
+    params = dynamics.DynamicsParams.from_aircraft(aircraft, S)
+    zero = {c: 0.0 for c in model.controls if c in model.variables}
+
+    def state(z):
+        alpha, de, theta = z
+        xk = np.zeros(S.ZPOS + 1)
+        xk[S.VEL] = V * np.cos(alpha), 0.0, V * np.sin(alpha)
+        xk[S.QUAT] = quat_from_euler(0.0, theta, 0.0)
+        xk[S.ZPOS] = -h
+        return _with_model_forces(model, aircraft, S, np.zeros(S.n), xk, {**zero, "de": float(de)}, 0.0)
+
+    def residual(z):
+        xd = dynamics.f(0.0, state(z), None, params)
+        return np.array([xd[S.IU], xd[S.IW], xd[S.IQ]])
+
+    sol = optimize.root(residual, np.array([guess_alpha, 0.0, guess_alpha - 0.05]), method="hybr",
+                        options={"xtol": 1e-13})
+    res = float(np.max(np.abs(residual(sol.x))))
+    alpha, de, theta = (float(v) for v in sol.x)
+    if not sol.success or res > 1e-8:
+        raise ValueError(f"no trim of the model at V = {V:.2f} m/s, h = {h:.0f} m (solver: {sol.message.strip()}; "
+                         f"alpha {np.degrees(alpha):.2f} deg, de {np.degrees(de):.2f} deg, residual {res:.2g})")
+    return ModelTrim(state(sol.x), {**zero, "de": de}, alpha, theta, float(V), float(h), res)
 
 
 def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=None, layout=None,
@@ -79,27 +159,12 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
     tc = t if control_t is None else np.asarray(control_t, dtype=float)
     ctrl = {c: np.asarray(v, dtype=float) for c, v in controls.items()}
     x_base = np.asarray(x0, dtype=float)
-    b, c_ = aircraft.span, aircraft.chord
     kin = slice(0, S.ZPOS + 1)
 
     def full_state(xk, tk, alpha_dot):
         """The estimation-layout state with X..N from the model at (xk, tk)."""
-        x = x_base.copy()  # calibrations (random constants) carried through
-        x[kin] = xk
-        u, v, w = xk[S.VEL]
-        p, q, r = xk[S.RATES]
-        V = float(np.sqrt(u * u + v * v + w * w))
-        rho = float(density(-xk[S.ZPOS], check=False))
-        pts = {"alpha": np.arctan2(w, u), "beta": np.arcsin(np.clip(v / V, -1, 1)),
-               "p_hat": p * b / (2 * V), "q_hat": q * c_ / (2 * V), "r_hat": r * b / (2 * V),
-               "alpha_dot_hat": alpha_dot * c_ / (2 * V)}
-        pts.update({k: float(np.interp(tk, tc, v_)) for k, v_ in ctrl.items()})
-        C = model.evaluate_one({k: float(v_) for k, v_ in pts.items()})
-        coeffs = np.array([C[k] for k in COEFFICIENTS])
-        x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft)
-        x[S.GM.start:S.GM.stop][1::3] = 0.0  # the derivative states play no part here
-        x[S.GM.start:S.GM.stop][2::3] = 0.0
-        return x
+        return _with_model_forces(model, aircraft, S, x_base, xk,
+                                  {k: float(np.interp(tk, tc, v_)) for k, v_ in ctrl.items()}, alpha_dot)
 
     uses_alpha_dot = "alpha_dot_hat" in model.variables
 
