@@ -31,6 +31,7 @@ commands:
   evaluate   evaluate an identified model (model.json) at points from a CSV file
   demo       simulate the default Schweizer 2-32 campaign and run it
   convert    convert maneuver logs between CSV, MATLAB .mat and Parquet
+  export     write an identified model as a JSBSim aircraft, or its tables as JSON or CSV
 
 Maneuver logs may be CSV (Maneuver log v1), MATLAB .mat (v5-v7.2) or Parquet;
 each is told by its content and held to the same rules (see 'ebm convert -h').
@@ -138,6 +139,48 @@ POINTS holds one point per row: alpha and beta (beta = asin(v/V)), the
 dimensionless rates p_hat, q_hat, r_hat (alpha_dot_hat optional, default 0)
 and the controls the model uses, in rad unless a unit is given in brackets
 ('alpha [deg]').  OUT gets the input columns and CX CY CZ Cl Cm Cn CL CD.
+"""
+
+_EXPORT_DESCRIPTION = """\
+Write an identified model (model.json of 'ebm run') as tables over angle of
+attack and sideslip, or as a JSBSim aircraft that flies them.
+
+Each body-axis coefficient CX CY CZ (x forward, y right, z down) and Cl Cm Cn
+(about the aircraft's aero_reference) is written as
+    C = C_0(alpha, beta) + sum_v dC/dv(alpha, beta) * v
+over the rates p_hat = p b/2V, q_hat = q c/2V, r_hat = r b/2V, alpha_dot_hat =
+alpha_dot c/2V and the controls [rad] the model uses (the model's fits are
+linear in them).  The breakpoints are the subspace edges and centres and zero
+sideslip, refined (--refine-alpha, --refine-beta), over the model's alpha range
+and beta in [-max, +max] (a folded model's mirror applied); where the model
+steps across a line (a subspace without a fit handing over, zero sideslip) a
+breakpoint pair 1e-7 rad apart holds the step.  Between breakpoints the tables
+are bilinear, beyond the ends held.  The tables equal the model where every
+rate and control lies inside all subspaces' factor bounds (the "linear range"
+the files give; beyond it the model clamps a term and the tables do not).
+
+--format jsbsim   DIR/aircraft/<name>/<name>.xml, for jsbsim.FGFDMExec(root_dir=DIR)
+                  .load_model('<name>'): metrics (wing area, span, chord, AERORP at
+                  the aero_reference, CG at the origin), mass_balance (mass, Ixx Iyy
+                  Izz Ixz), no propulsion or ground contact (a glider in the air), and
+                  the aerodynamics.  Set the controls [rad] through the properties
+                    fcs/ebm-de-rad   elevator, trailing edge down positive
+                    fcs/ebm-da-rad   aileron, right aileron down positive
+                    fcs/ebm-dr-rad   rudder, trailing edge left positive
+                    fcs/ebm-<d...>-rad  any other control of the model
+                  The rates are computed from velocities/p-aero-rad_sec,
+                  aero/alphadot-rad_sec, aero/bi2vel, aero/ci2vel (aero/ebm/<rate>).
+                  Needs the aircraft's mass, inertia and geometry: --aircraft, else
+                  the results folder's inputs/aircraft.json next to MODEL, else the
+                  built-in aircraft the model names.
+--format json     DIR/aero_tables.json: breakpoints [rad], variables (definition,
+                  unit, linear range; null = unbounded), per coefficient C_0 and one
+                  table per variable as lists of alpha rows.
+--format csv      DIR/CX.csv ... DIR/Cn.csv, one per coefficient in long format:
+                  alpha [rad], beta [rad], <C>_0, <C>_<variable> (per unit rate, per
+                  rad of a control), one row per breakpoint pair; '#' metadata first.
+
+  ebm export results/model.json --format jsbsim --out jsbsim-model
 """
 
 _DEMO_DESCRIPTION = """\
@@ -268,6 +311,23 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", required=True, metavar="OUT", help="CSV file to write")
     v.add_argument("--force", action="store_true", help="replace OUT if it exists")
     v.set_defaults(func=_evaluate)
+
+    ex = sub.add_parser("export", help="write a model as a JSBSim aircraft or as JSON/CSV tables",
+                        description=_EXPORT_DESCRIPTION, formatter_class=_Formatter)
+    ex.add_argument("model", metavar="MODEL", help="model.json of an 'ebm run'")
+    ex.add_argument("--format", required=True, choices=("jsbsim", "json", "csv"), help="what to write (see above)")
+    ex.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    ex.add_argument("--aircraft", default=None, metavar="NAME|FILE",
+                    help=f"the aircraft's mass, inertia and geometry for --format jsbsim: an Aircraft file v1 or a "
+                         f"built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)}); default: inputs/aircraft.json beside "
+                         "MODEL, else the built-in aircraft the model names")
+    ex.add_argument("--name", default=None, help="JSBSim aircraft name (default: from the model's aircraft name)")
+    ex.add_argument("--refine-alpha", type=int, default=4, metavar="N",
+                    help="alpha steps between subspace edges and centres (default 4)")
+    ex.add_argument("--refine-beta", type=int, default=2, metavar="N",
+                    help="beta steps between subspace edges and centres (default 2)")
+    ex.add_argument("--force", action="store_true", help="replace what an earlier export wrote in DIR")
+    ex.set_defaults(func=_export)
 
     cv = sub.add_parser("convert", help="convert maneuver logs between CSV, MAT and Parquet",
                         description=_CONVERT_DESCRIPTION, formatter_class=_Formatter)
@@ -691,6 +751,66 @@ def _evaluate(args) -> int:
     cols = {**points, **{k: C[k] for k in ("CX", "CY", "CZ", "Cl", "Cm", "Cn", "CL", "CD")}}
     write_table(out, cols, {**units, **{k: "-" for k in C}}, metadata={"model": str(args.model), "points": str(args.points)})
     print(f"{len(next(iter(points.values())))} points evaluated into {out}")
+    return 0
+
+
+def _export_aircraft(args, model):
+    """The aircraft for a JSBSim export: --aircraft, else inputs/aircraft.json beside MODEL, else a built-in."""
+    from .builtin_aircraft import BUILTIN_AIRCRAFT, builtin_aircraft
+    from .io import load_aircraft, resolve_aircraft
+
+    if args.aircraft:
+        aircraft = resolve_aircraft(args.aircraft)
+        if model.aircraft and aircraft.name != model.aircraft:
+            print(f"ebm export: warning: {args.model} was identified for '{model.aircraft}', --aircraft "
+                  f"{args.aircraft} is '{aircraft.name}'; its geometry and moment reference must be the model's",
+                  file=sys.stderr)
+        return aircraft, f"--aircraft {args.aircraft}"
+    beside = Path(args.model).resolve().parent / "inputs" / "aircraft.json"
+    if beside.is_file():
+        aircraft = load_aircraft(beside)
+        if not model.aircraft or aircraft.name == model.aircraft:
+            return aircraft, str(beside)
+    for key in BUILTIN_AIRCRAFT:
+        ac = builtin_aircraft(key)
+        if model.aircraft in (key, ac.name):
+            return ac, f"built-in aircraft '{key}'"
+    raise _UsageError(f"{args.model}: the model names aircraft '{model.aircraft}', which is no built-in aircraft "
+                      f"({', '.join(BUILTIN_AIRCRAFT)}) and has no inputs/aircraft.json beside it; give its Aircraft "
+                      "file with --aircraft (JSBSim needs the mass, inertia and geometry)")
+
+
+def _export(args) -> int:
+    from .export import aero_tables, jsbsim_aircraft_xml, jsbsim_name
+    from .io import load_model
+    from .io.export import export_targets, write_export
+
+    if args.refine_alpha < 1 or args.refine_beta < 1:
+        raise _UsageError(f"--refine-alpha {args.refine_alpha} --refine-beta {args.refine_beta}: must be >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"--out {out}: is a file, not a folder")
+    model = load_model(args.model)
+    name = ""
+    aircraft = None
+    if args.format == "jsbsim":
+        aircraft, where = _export_aircraft(args, model)
+        name = jsbsim_name(args.name or model.aircraft or aircraft.name)
+    from .io import refuse_existing
+
+    refuse_existing(out, export_targets(args.format, name), args.force)  # before the work, not after
+    tables = aero_tables(model, refine_alpha=args.refine_alpha, refine_beta=args.refine_beta)
+    xml = jsbsim_aircraft_xml(tables, aircraft, name, source=str(args.model)) if aircraft is not None else ""
+    written = write_export(out, tables, args.format, xml=xml, name=name, source=str(args.model), force=args.force)
+    print(f"{args.model}: {len(tables.alpha)} alpha x {len(tables.beta)} beta breakpoints "
+          f"({np.degrees(tables.alpha[0]):.1f}..{np.degrees(tables.alpha[-1]):.1f} deg, "
+          f"+-{np.degrees(tables.beta[-1]):.1f} deg), variables {', '.join(tables.variables) or 'none'}")
+    err = ", ".join(f"{c} {e:.2g}" for c, e in tables.interpolation_error_fitted.items())
+    print(f"largest |table - model| between breakpoints inside the fitted subspaces: {err}")
+    if args.format == "jsbsim":
+        print(f"mass, inertia and geometry from {where}; JSBSim: FGFDMExec(root_dir='{out}').load_model('{name}'); "
+              f"controls [rad] in {', '.join(f'fcs/ebm-{c}-rad' for c in tables.controls) or 'none'}")
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
