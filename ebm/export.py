@@ -68,6 +68,7 @@ from .aircraft import Aircraft
 from .coefficients import COEFFICIENTS
 from .frozen import FrozenMap
 from .model import AeroModel
+from .units import FT, SLUG
 
 __all__ = [
     "ExportError",
@@ -82,6 +83,7 @@ __all__ = [
 ]
 
 TABLES_FORMAT = "ebm-aero-tables/1"
+SLUG_FT2 = SLUG * FT**2  # [kg m^2]: the inertia goes in JSBSim's own unit (its kg m^2 factor is 1e-4 off)
 #: The dimensionless rates a model may use, in table order.
 RATES: tuple[str, ...] = ("p_hat", "q_hat", "r_hat", "alpha_dot_hat")
 _AXES = (("CX", "X", "force"), ("CY", "Y", "force"), ("CZ", "Z", "force"),
@@ -423,7 +425,8 @@ def jsbsim_aircraft_xml(tables: AeroTables, aircraft: Aircraft, name: str, sourc
     * metrics: wing area, span, chord [m, m^2]; the centre of mass at the
       structural origin and AERORP at ``aero_reference`` (structural axes: x
       aft, y right, z up, so body (x, y, z) is structural (-x, y, -z));
-    * mass_balance: mass [kg] and inertia [kg m^2] about the centre of mass.
+    * mass_balance: mass [kg] and inertia about the centre of mass, in slug ft^2
+      (JSBSim's unit: its kg m^2 conversion differs from the exact one by 1e-4).
       ebm's ``Ixz`` is the product of inertia ``integral x z dm`` (the tensor's
       xz element is ``-Ixz``).  JSBSim, with ``negated_crossproduct_inertia="true"``
       (its default, written out here, and the only behaviour of versions before
@@ -479,17 +482,18 @@ def jsbsim_aircraft_xml(tables: AeroTables, aircraft: Aircraft, name: str, sourc
     <wingarea unit="M2">{_num(aircraft.wing_area)}</wingarea>
     <wingspan unit="M">{_num(aircraft.span)}</wingspan>
     <chord unit="M">{_num(aircraft.chord)}</chord>
-    <location name="AERORP" unit="M"><x>{_num(-x)}</x><y>{_num(y)}</y><z>{_num(-z)}</z></location>
+    <location name="AERORP" unit="M"><x>{_num(-x + 0.0)}</x><y>{_num(y + 0.0)}</y><z>{_num(-z + 0.0)}</z></location>
     <location name="VRP" unit="M"><x>0</x><y>0</y><z>0</z></location>
     <location name="EYEPOINT" unit="M"><x>0</x><y>0</y><z>0</z></location>
   </metrics>
   <mass_balance negated_crossproduct_inertia="true">
-    <ixx unit="KG*M2">{_num(I.Ixx)}</ixx>
-    <iyy unit="KG*M2">{_num(I.Iyy)}</iyy>
-    <izz unit="KG*M2">{_num(I.Izz)}</izz>
-    <ixy unit="KG*M2">0</ixy>
-    <ixz unit="KG*M2">{_num(-I.Ixz)}</ixz>
-    <iyz unit="KG*M2">0</iyz>
+    <!-- kg m^2: Ixx {_num(I.Ixx)}, Iyy {_num(I.Iyy)}, Izz {_num(I.Izz)}, Ixz (integral x z dm) {_num(I.Ixz)} -->
+    <ixx unit="SLUG*FT2">{_num(I.Ixx / SLUG_FT2)}</ixx>
+    <iyy unit="SLUG*FT2">{_num(I.Iyy / SLUG_FT2)}</iyy>
+    <izz unit="SLUG*FT2">{_num(I.Izz / SLUG_FT2)}</izz>
+    <ixy unit="SLUG*FT2">0</ixy>
+    <ixz unit="SLUG*FT2">{_num(-I.Ixz / SLUG_FT2)}</ixz>
+    <iyz unit="SLUG*FT2">0</iyz>
     <emptywt unit="KG">{_num(aircraft.mass)}</emptywt>
     <location name="CG" unit="M"><x>0</x><y>0</y><z>0</z></location>
   </mass_balance>
