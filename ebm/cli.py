@@ -873,6 +873,7 @@ def _demo(args) -> int:
         print(" ".join(row))
     print(f"\nlogs and truth: {out / 'campaign'}; results: {out / 'results'} "
           "(model.json, coefficients.json, validation.json, diagnosis.json, figures/)")
+    print(f"open the report in a browser: {(out / 'results' / 'report.html').resolve()}")
     print("the default campaign hides no effect; to see the diagnosis find one:\n"
           "  ebm simulate --effect vane-lag --out sim && ebm run --aircraft sim/aircraft.json sim/logs "
           "--holdout 05-stall-1 --out res")
