@@ -4,12 +4,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test test-slow clean help
+.PHONY: demo test test-slow bench clean help
 
 help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
 	@echo "make test       create .venv, install ebm with test extras, run the default test suite"
 	@echo "make test-slow  the slow tests only (marked 'slow')"
+	@echo "make bench      the estimation benchmark against a filterpy baseline (one core); writes benchmarks/estimation.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
@@ -34,6 +35,9 @@ test: $(VENV)/.installed-test
 
 test-slow: $(VENV)/.installed-test
 	$(PY) -m pytest -m slow
+
+bench: $(VENV)/.installed-test
+	$(PY) benchmarks/bench_estimation.py --json benchmarks/estimation.json
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache

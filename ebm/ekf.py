@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-__all__ = ["EKFModel", "FilterResult", "ekf", "FilterError"]
+__all__ = ["EKFModel", "FilterResult", "ekf", "FilterError", "discretize", "substeps_for"]
 
 
 class FilterError(RuntimeError):
@@ -110,41 +110,66 @@ class FilterResult:
         return np.sqrt(np.diagonal(self.D, axis1=1, axis2=2))
 
 
+def _rk4_step(model: EKFModel, x: np.ndarray, h: float):
+    """One RK4 step of length ``h``: the state, its transition matrix Phi and the process noise
+    ``Q_d = int_0^h Phi(h, s) Q Phi(h, s)^T ds`` (Simpson) over the step."""
+    I = np.eye(x.size)
+    Q = model.Q
+    F1 = model.F(x)
+    k1 = model.f(x)
+    x2 = x + 0.5 * h * k1
+    F2 = model.F(x2)
+    k2 = model.f(x2)
+    x3 = x + 0.5 * h * k2
+    F3 = model.F(x3)
+    k3 = model.f(x3)
+    x4 = x + h * k3
+    F4 = model.F(x4)
+    k4 = model.f(x4)
+    x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    # RK4 for Phi_dot = F Phi from I over the step, with the stages' Jacobians
+    L1 = F1
+    L2 = F2 @ (I + 0.5 * h * L1)
+    L3 = F3 @ (I + 0.5 * h * L2)
+    L4 = F4 @ (I + h * L3)
+    Phi = I + (h / 6.0) * (L1 + 2.0 * L2 + 2.0 * L3 + L4)
+    # Q_d = int_0^h Phi(h, s) Q Phi(h, s)^T ds by Simpson; Phi(h, h/2) from the midpoint Jacobian
+    A = 0.25 * h * (F2 + F3)
+    A2 = A @ A
+    Phi_half = I + A + 0.5 * A2 + (A2 @ A) / 6.0
+    Qd = (h / 6.0) * (Phi @ Q @ Phi.T + 4.0 * (Phi_half @ Q @ Phi_half.T) + Q)
+    return x, Phi, Qd
+
+
 def _propagate(model: EKFModel, x: np.ndarray, P: np.ndarray, dt: float, steps: int):
     """x by RK4, Phi by RK4 and P by Phi P Phi^T + Q_d (Simpson) over ``dt`` in ``steps`` steps."""
-    n = x.size
-    I = np.eye(n)
-    Q = model.Q
     h = dt / steps
-    Phi_total = I
+    Phi_total = np.eye(x.size)
     for _ in range(steps):
-        F1 = model.F(x)
-        k1 = model.f(x)
-        x2 = x + 0.5 * h * k1
-        F2 = model.F(x2)
-        k2 = model.f(x2)
-        x3 = x + 0.5 * h * k2
-        F3 = model.F(x3)
-        k3 = model.f(x3)
-        x4 = x + h * k3
-        F4 = model.F(x4)
-        k4 = model.f(x4)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        # RK4 for Phi_dot = F Phi from I over the step, with the stages' Jacobians
-        L1 = F1
-        L2 = F2 @ (I + 0.5 * h * L1)
-        L3 = F3 @ (I + 0.5 * h * L2)
-        L4 = F4 @ (I + h * L3)
-        Phi = I + (h / 6.0) * (L1 + 2.0 * L2 + 2.0 * L3 + L4)
-        # Q_d = int_0^h Phi(h, s) Q Phi(h, s)^T ds by Simpson; Phi(h, h/2) from the midpoint Jacobian
-        A = 0.25 * h * (F2 + F3)
-        A2 = A @ A
-        Phi_half = I + A + 0.5 * A2 + (A2 @ A) / 6.0
-        Qd = (h / 6.0) * (Phi @ Q @ Phi.T + 4.0 * (Phi_half @ Q @ Phi_half.T) + Q)
+        x, Phi, Qd = _rk4_step(model, x, h)
         P = Phi @ P @ Phi.T + Qd
         P = 0.5 * (P + P.T)
         Phi_total = Phi @ Phi_total
     return x, P, Phi_total
+
+
+def discretize(model: EKFModel, x: np.ndarray, dt: float, steps: int):
+    """The filter's discretisation over one interval ``dt`` in ``steps`` RK4 steps, as one linear map:
+    ``(x(t + dt), Phi, Q_d)`` such that ``Phi P Phi^T + Q_d`` is the covariance the filter propagates
+    (for a discrete-time filter built on the same model, e.g. a benchmark's baseline)."""
+    h = dt / steps
+    Phi_total = np.eye(x.size)
+    Qd_total = np.zeros((x.size, x.size))
+    for _ in range(steps):
+        x, Phi, Qd = _rk4_step(model, x, h)
+        Qd_total = Phi @ Qd_total @ Phi.T + Qd
+        Phi_total = Phi @ Phi_total
+    return x, Phi_total, 0.5 * (Qd_total + Qd_total.T)
+
+
+def substeps_for(model: EKFModel, dt: float, dt_nominal: float) -> int:
+    """RK4 steps over an interval ``dt``: ``model.substeps`` per nominal interval, more over a longer gap."""
+    return max(model.substeps, int(np.ceil(model.substeps * dt / dt_nominal - 1e-9)))
 
 
 def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> FilterResult:
@@ -186,8 +211,7 @@ def ekf(model: EKFModel, t: np.ndarray, z: np.ndarray, x0: np.ndarray, P0: np.nd
             Phi = I.copy()
         else:
             dt = t[k] - t[k - 1]
-            steps = max(model.substeps, int(np.ceil(model.substeps * dt / dt_nominal - 1e-9)))
-            x, P, Phi = _propagate(model, x, P, dt, steps)
+            x, P, Phi = _propagate(model, x, P, dt, substeps_for(model, dt, dt_nominal))
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             raise FilterError(f"state or covariance is not finite at t = {t[k]:.3f} s")
         out["x_prior"][k], out["P_prior"][k], out["Phi"][k] = x, P, Phi

@@ -66,7 +66,8 @@ from .smoother import SmootherResult, mbf_smoother
 from .states import GM_QUANTITIES, StateLayout
 
 __all__ = [
-    "Tuning", "SmoothedHistory", "EstimationError", "estimate", "initial_state", "tuning_for",
+    "Tuning", "SmoothedHistory", "EstimationError", "EstimationProblem", "estimate", "estimation_problem",
+    "initial_state", "tuning_for",
     "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE", "ATTITUDE_GATE_DEG",
 ]
 
@@ -305,26 +306,33 @@ def _normalize_quaternion(layout: StateLayout):
     return normalize
 
 
-def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None, keep_filter: bool = False) -> SmoothedHistory:
-    """Filter and smooth one maneuver (module docstring).
+@dataclass(frozen=True)
+class EstimationProblem:
+    """What the filter of one maneuver is given: the model (:class:`~ebm.ekf.EKFModel`), the sample
+    times ``t`` (N,) [s], the measurements ``z`` (N, m) in SI (NaN where a channel is missing or gated),
+    the prior ``x0`` (n,), ``P0`` (n, n) at the first sample, the state layout and the channels of ``z``."""
+
+    model: EKFModel
+    t: np.ndarray
+    z: np.ndarray
+    x0: np.ndarray
+    P0: np.ndarray
+    layout: StateLayout
+    channels: tuple[str, ...]
+    dropped_channels: tuple[str, ...] = ()
+
+
+def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None) -> EstimationProblem:
+    """The filter's model, measurements and prior for ``maneuver`` (module docstring); :func:`estimate`
+    runs the filter and smoother on it.
 
     Raises
     ------
     EstimationError
-        Too few samples, a vane the aircraft file does not declare, or a filter
-        that fails numerically (with the time).  A filter that runs but whose
-        innovations leave their bounds is not an error: ``health.diverged`` says so.
+        A vane the aircraft file does not declare, or a channel the initial condition needs without a value.
     """
     tuning = tuning_for(aircraft) if tuning is None else tuning
     dt = float(np.median(np.diff(maneuver.t))) if maneuver.n > 1 else 0.0
-    trim = _trim_mask(maneuver, tuning)
-    window = max(1, int(round(tuning.health.window_seconds / dt))) if dt > 0 else 1
-    after_trim = int(np.count_nonzero(~trim))
-    if after_trim < window:
-        raise EstimationError(
-            f"{maneuver.name}: {after_trim} samples after the {maneuver.t[trim][-1] - maneuver.t[0] + dt:g} s trim segment; "
-            f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
-        )
     try:
         available = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
     except ValueError as e:
@@ -354,8 +362,33 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         for c in ("phi", "psi"):
             if c in channels:
                 z[near_vertical, channels.index(c)] = np.nan
+    return EstimationProblem(model, maneuver.t, z, x0, _P0(layout, tuning), layout, channels, dropped)
+
+
+def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None, keep_filter: bool = False) -> SmoothedHistory:
+    """Filter and smooth one maneuver (module docstring).
+
+    Raises
+    ------
+    EstimationError
+        Too few samples, a vane the aircraft file does not declare, or a filter
+        that fails numerically (with the time).  A filter that runs but whose
+        innovations leave their bounds is not an error: ``health.diverged`` says so.
+    """
+    tuning = tuning_for(aircraft) if tuning is None else tuning
+    dt = float(np.median(np.diff(maneuver.t))) if maneuver.n > 1 else 0.0
+    trim = _trim_mask(maneuver, tuning)
+    window = max(1, int(round(tuning.health.window_seconds / dt))) if dt > 0 else 1
+    after_trim = int(np.count_nonzero(~trim))
+    if after_trim < window:
+        raise EstimationError(
+            f"{maneuver.name}: {after_trim} samples after the {maneuver.t[trim][-1] - maneuver.t[0] + dt:g} s trim segment; "
+            f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
+        )
+    problem = estimation_problem(maneuver, aircraft, tuning)
+    model, z, layout, channels = problem.model, problem.z, problem.layout, problem.channels
     try:
-        fr = ekf(model, maneuver.t, z, x0, _P0(layout, tuning))
+        fr = ekf(model, problem.t, z, problem.x0, problem.P0)
     except FilterError as e:
         raise EstimationError(f"{maneuver.name}: the filter failed: {e}") from None
     sm = mbf_smoother(fr, model.normalize)
@@ -365,6 +398,6 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         x=sm.x, sigma=sm.sigma, x_filter=fr.x_post,
         sigma_filter=np.sqrt(np.diagonal(fr.P_post, axis1=1, axis2=2)),
         innovation=fr.innovation, innovation_sigma=fr.innovation_sigma, health=health, maneuver=maneuver,
-        dropped_channels=dropped,
+        dropped_channels=problem.dropped_channels,
         filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,
     )

@@ -1,0 +1,211 @@
+"""Estimation benchmark (``make bench``): how long the filter and smoother take, against a filterpy baseline.
+
+    .venv/bin/python benchmarks/bench_estimation.py [--quick] [--json benchmarks/estimation.json]
+
+On one core (the BLAS thread pools are set to one thread before numpy loads), in one process, on
+synthetic maneuvers of the default Schweizer 2-32 campaign (``04-random-1``: all three axes excited):
+
+(a) ``ekf`` + ``mbf_smoother`` of one 25 s, 20 Hz maneuver of the 38-state model (501 samples), best of
+    several runs, and ``estimate`` around it (model building, the health check);
+(b) the same filtering and smoothing done by the filterpy baseline (``filterpy_baseline.py``: filterpy's
+    ExtendedKalmanFilter with ebm's model and discretisation, an RTS pass over the stored matrices), on
+    the same data in the same process, with the ratio and how far its smoothed states are from ebm's;
+(c) a whole 15-maneuver campaign (the paper's 15, 561 samples each) through estimation, modeling and
+    validation (``ebm.pipeline.run``), with the time per stage;
+(d) how the time grows with samples per maneuver (N, 2N, 4N, 8N; the last within 10% of 8 times the
+    first means linear) and with the number of maneuvers in a campaign (1, 2, 4, 8, 15);
+(e) peak memory (tracemalloc: numpy's arrays included) of one maneuver's ``estimate`` at N and 8N
+    samples, and per sample.
+
+Prints a table and writes everything as JSON (``--json``), with the machine it ran on.  Timings are
+wall-clock seconds of a shared machine: compare the ratios of one run, not numbers across runs.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
+    os.environ[_var] = "1"  # one core, as the targets are stated; set before numpy loads
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+from datetime import datetime, timezone  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from ebm.ekf import ekf  # noqa: E402
+from ebm.estimation import estimate, estimation_problem  # noqa: E402
+from ebm.flighttest import simulate_campaign  # noqa: E402
+from ebm.pipeline import run  # noqa: E402
+from ebm.smoother import mbf_smoother  # noqa: E402
+from filterpy_baseline import filterpy_smooth, max_sigma_difference  # noqa: E402
+
+#: the benchmark maneuver: the campaign's fourth, a random multi-axis maneuver
+MANEUVER_INDEX = 3
+TRIM_SECONDS = 3.0
+
+
+def benchmark_maneuver(total_seconds: float = 25.0, seed: int = 0):
+    """``(maneuver, aircraft)``: the campaign's ``04-random-1`` flown for ``total_seconds`` (trim included)."""
+    c = simulate_campaign(n_maneuvers=MANEUVER_INDEX + 1, seed=seed, maneuver_seconds=total_seconds - TRIM_SECONDS,
+                          trim_seconds=TRIM_SECONDS)
+    return c.maneuvers[MANEUVER_INDEX].log, c.aircraft
+
+
+def best_of(fn, repeats: int) -> tuple[float, object]:
+    """The shortest wall-clock time of ``repeats`` calls [s], and the last call's value."""
+    best, value = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        value = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, value
+
+
+def filter_and_smooth(problem):
+    fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
+    return fr, mbf_smoother(fr, problem.model.normalize)
+
+
+def one_maneuver(repeats: int, baseline_repeats: int) -> dict:
+    """(a) and (b)."""
+    m, aircraft = benchmark_maneuver()
+    problem = estimation_problem(m, aircraft)
+    t_ebm, (fr, sm) = best_of(lambda: filter_and_smooth(problem), repeats)
+    t_est, _ = best_of(lambda: estimate(m, aircraft), repeats)
+    t_base, base = best_of(lambda: filterpy_smooth(problem), baseline_repeats)
+    return {
+        "maneuver": m.name, "samples": int(m.n), "states": int(problem.x0.size), "channels": len(problem.channels),
+        "seconds_ekf_mbf": t_ebm, "seconds_estimate": t_est, "seconds_filterpy": t_base,
+        "speedup_vs_filterpy": t_base / t_ebm,
+        "filterpy_filtered_difference_sigma": max_sigma_difference(fr.x_post, base.x_filter, sm.sigma),
+        "filterpy_smoothed_difference_sigma": max_sigma_difference(sm.x, base.x, sm.sigma),
+    }
+
+
+def campaign(n_maneuvers: int = 15) -> dict:
+    """(c): ``pipeline.run`` over the paper's 15 maneuvers, timed per stage."""
+    c = simulate_campaign(n_maneuvers=n_maneuvers, seed=0)
+    logs = [m.log for m in c.maneuvers]
+    stages: dict[str, float] = {}
+    mark = {"stage": None, "t": 0.0}
+
+    def progress(stage, item, done, total):
+        now = time.perf_counter()
+        if mark["stage"] is not None:
+            stages[mark["stage"]] = stages.get(mark["stage"], 0.0) + now - mark["t"]
+        mark["stage"], mark["t"] = stage, now
+
+    t0 = time.perf_counter()
+    run(logs, c.aircraft, progress=progress)
+    total = time.perf_counter() - t0
+    progress(None, "", 0, 0)
+    return {"maneuvers": n_maneuvers, "samples": int(sum(m.n for m in logs)), "seconds": total,
+            "seconds_per_stage": {k: round(v, 4) for k, v in stages.items()}}
+
+
+def growth_with_samples(multiples=(1, 2, 4, 8), repeats: int = 1) -> dict:
+    """(d), samples: the same maneuver flown longer; (e) its peak memory at each length."""
+    rows = []
+    for k in multiples:
+        m, aircraft = benchmark_maneuver(total_seconds=25.0 * k)
+        problem = estimation_problem(m, aircraft)
+        seconds, _ = best_of(lambda: filter_and_smooth(problem), repeats)
+        tracemalloc.start()
+        estimate(m, aircraft)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        rows.append({"multiple": k, "samples": int(m.n), "seconds": seconds, "us_per_sample": 1e6 * seconds / m.n,
+                     "peak_bytes": int(peak), "peak_bytes_per_sample": peak / m.n})
+    first, last = rows[0], rows[-1]
+    linearity = last["seconds"] / (first["seconds"] * last["samples"] / first["samples"])
+    return {"rows": rows, "linearity": linearity}
+
+
+def growth_with_maneuvers(counts=(1, 2, 4, 8, 15)) -> dict:
+    """(d), maneuvers: campaigns of 1 to 15 maneuvers through the whole pipeline."""
+    rows = []
+    for n in counts:
+        r = campaign(n)
+        rows.append({"maneuvers": n, "seconds": r["seconds"], "seconds_per_maneuver": r["seconds"] / n})
+    return {"rows": rows}
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "platform": platform.platform(), "load_average_at_start": os.getloadavg(),
+            "threads": "1 (OMP/OpenBLAS/MKL)"}
+
+
+def table(results: dict) -> str:
+    a = results["one_maneuver"]
+    lines = [
+        f"machine: {results['machine']['cpu']}, {results['machine']['cores']} cores (1 used), "
+        f"load {results['machine']['load_average_at_start'][0]:.2f} at start; {results['when']}",
+        "",
+        f"(a) EKF + MBF, {a['maneuver']}: {a['samples']} samples, {a['states']} states, {a['channels']} channels",
+        f"    ebm ekf + mbf_smoother          {1e3 * a['seconds_ekf_mbf']:9.1f} ms   (target < 20 ms)",
+        f"    ebm estimate (all of it)        {1e3 * a['seconds_estimate']:9.1f} ms",
+        f"(b) filterpy EKF + RTS baseline     {1e3 * a['seconds_filterpy']:9.1f} ms   "
+        f"ebm {a['speedup_vs_filterpy']:.1f}x faster (target >= 20x)",
+        f"    baseline vs ebm: filtered {a['filterpy_filtered_difference_sigma']:.1e} sigma, "
+        f"smoothed {a['filterpy_smoothed_difference_sigma']:.2g} sigma at most",
+    ]
+    c = results.get("campaign")
+    if c:
+        stages = ", ".join(f"{k} {v:.2f} s" for k, v in c["seconds_per_stage"].items())
+        lines.append(f"(c) campaign of {c['maneuvers']} maneuvers ({c['samples']} samples): {c['seconds']:.2f} s "
+                     f"(target < 3 s): {stages}")
+    g = results.get("samples")
+    if g:
+        lines.append("(d) samples   seconds   us/sample   (e) peak MiB   bytes/sample")
+        for r in g["rows"]:
+            lines.append(f"    {r['samples']:7d} {r['seconds']:9.3f} {r['us_per_sample']:11.1f} "
+                         f"{r['peak_bytes'] / 2**20:14.1f} {r['peak_bytes_per_sample']:14.0f}")
+        lines.append(f"    8N / (8 x N) = {g['linearity']:.3f} (target within 10% of 1)")
+    n = results.get("maneuvers")
+    if n:
+        lines.append("(d) maneuvers   seconds   per maneuver")
+        for r in n["rows"]:
+            lines.append(f"    {r['maneuvers']:9d} {r['seconds']:9.2f} {r['seconds_per_maneuver']:12.3f}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--quick", action="store_true", help="fewer repeats, no campaign-size growth (a smoke run)")
+    p.add_argument("--json", type=Path, help="write the results here as JSON")
+    args = p.parse_args(argv)
+    results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "machine": machine()}
+    results["one_maneuver"] = one_maneuver(repeats=2 if args.quick else 5, baseline_repeats=1 if args.quick else 3)
+    results["campaign"] = campaign()
+    results["samples"] = growth_with_samples((1, 2) if args.quick else (1, 2, 4, 8))
+    if not args.quick:
+        results["maneuvers"] = growth_with_maneuvers()
+    print(table(results))
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"\nwritten: {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
