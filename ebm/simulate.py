@@ -130,7 +130,7 @@ def trim_model(model: AeroModel, aircraft: Aircraft, V: float, h: float, layout=
 
 
 def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=None, layout=None,
-              substeps: int = 2) -> tuple[np.ndarray, float | None, str]:
+              substeps: int = 2, reference: bool = False) -> tuple[np.ndarray, float | None, str]:
     """Fly ``model`` from state ``x0`` through the sample times ``t`` [s] with the given control histories.
 
     Parameters
@@ -152,7 +152,14 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
     stopped_at : float or None
         The last time inside the envelope (V >= 3 m/s, |alpha| <= 90 deg, finite), or None.
     message : str
+
+    The loop runs compiled (:mod:`ebm.fastsim`); ``reference=True`` runs it in Python, step for step
+    the same (the tests hold the two equal).
     """
+    if not reference:
+        from .fastsim import fly_compiled
+
+        return fly_compiled(model, aircraft, x0, t, controls, control_t=control_t, layout=layout, substeps=substeps)
     S = aircraft.layout if layout is None else layout
     params = dynamics.DynamicsParams.from_aircraft(aircraft, S)
     t = np.asarray(t, dtype=float)
@@ -213,15 +220,17 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
     return xs, stopped, message
 
 
-def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2) -> Simulation:
-    """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state."""
+def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2, reference: bool = False) -> Simulation:
+    """Fly ``model`` through the controls of smoothed history ``sh``'s maneuver, from its first smoothed state
+    (``reference``: the Python loop of :func:`fly_model`)."""
     S = sh.layout
     mm = measurements.measurement_model(aircraft, sh.channels, S)
     m = sh.maneuver
     controls = {c: m[c] for c in model.controls if c in m}
     t = sh.t
     N = t.size
-    xs, stopped, message = fly_model(model, aircraft, sh.x[0], t, controls, control_t=m.t, layout=S, substeps=substeps)
+    xs, stopped, message = fly_model(model, aircraft, sh.x[0], t, controls, control_t=m.t, layout=S, substeps=substeps,
+                                     reference=reference)
     good = np.isfinite(xs).all(axis=1)
     y = np.full((N, mm.n), np.nan)
     if good.any():
