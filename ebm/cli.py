@@ -18,6 +18,7 @@ from . import __version__
 from .io import write_report
 from .progress import Progress
 from .regression import RegressionConfig
+from .threads import one_blas_thread
 
 __all__ = ["main", "build_parser"]
 
@@ -908,7 +909,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     try:
-        return args.func(args)
+        with one_blas_thread():  # small matrices: one BLAS thread does them fastest (ebm.threads)
+            return args.func(args)
     except _UsageError as e:
         parser.exit(2, f"ebm {args.command}: error: {e}\n")
     except KeyboardInterrupt:

@@ -40,6 +40,7 @@ from .discrepancy import Evidence, LocateConfig, locate, normalised_innovations
 from .hypotheses import LIBRARY, Context, HypothesisFit, affected, make_hypothesis
 from .progress import nested
 from .regression import RegressionConfig, stepwise
+from .threads import one_blas_thread
 
 __all__ = ["Finding", "Diagnosis", "DiagnosisConfig", "diagnose", "pooled_improvement", "augmented_runs",
            "output_comparison", "ResidualTerms", "residual_structure"]
@@ -204,6 +205,11 @@ def diagnose(result, config: DiagnosisConfig = DiagnosisConfig(), progress=None)
     remaining hypotheses tested again on top of it, so that an effect is not also "explained" by another
     hypothesis that only mimics part of it.
     """
+    with one_blas_thread():  # small matrices: one BLAS thread does them fastest (ebm.threads)
+        return _diagnose(result, config, progress)
+
+
+def _diagnose(result, config: DiagnosisConfig, progress) -> Diagnosis:
     tick = progress or (lambda stage, item, done, total: None)
 
     def test_all(names, stage, state):

@@ -25,6 +25,7 @@ from .model import AeroModel, identify
 from .regression import RegressionConfig
 from .simulate import Simulation, simulate_model
 from .subspaces import SampleCounts, SubspaceGrid
+from .threads import one_blas_thread
 from .validation import ManeuverValidation, validate
 
 __all__ = ["RunResult", "run", "RunError"]
@@ -66,6 +67,11 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
     RunError
         A hold-out name that is not among the maneuvers, or no maneuver left to model.
     """
+    with one_blas_thread():  # small matrices: one BLAS thread does them fastest (ebm.threads)
+        return _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs)
+
+
+def _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs) -> RunResult:
     names = [m.name for m in maneuvers]
     lacking = [m.name for m in maneuvers if any(c not in m for c in inputs)]
     if lacking:

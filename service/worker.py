@@ -26,6 +26,7 @@ from ebm.io import LogError
 from ebm.diagnosis import DiagnosisConfig, diagnose
 from ebm.pipeline import RunError, run
 from ebm.regression import RegressionConfig
+from ebm.threads import one_blas_thread
 
 from . import queue
 from .convert import aircraft_from_bytes, dumps, estimation_row, maneuver_from_bytes, model_rows, report_html
@@ -102,6 +103,10 @@ class Worker:
     # --- one job ------------------------------------------------------------
 
     def _run(self, job: Job) -> None:
+        with one_blas_thread():  # small matrices: one BLAS thread does them fastest (ebm.threads)
+            self._run_job(job)
+
+    def _run_job(self, job: Job) -> None:
         beat = _Heartbeat(self, job.id)
         beat.start()
         try:
