@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg
+from scipy.linalg import lapack
 
 __all__ = ["Term", "TermFit", "Fit", "RegressionConfig", "stepwise", "ols", "design", "DEFAULT_CANDIDATES"]
 
@@ -302,7 +303,11 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
         c = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
         if c > config.max_condition:
             return None, c
-        beta = linalg.solve(Gs, b[idx], assume_a="pos")
+        # LAPACK's positive-definite solve, as linalg.solve(assume_a="pos") does, without its checks: this
+        # runs tens of thousands of times per model (bitwise the same result, 20x less overhead)
+        _, beta, info = lapack.dposv(Gs, b[idx], lower=False)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the Gram matrix of {', '.join(t.name for t in terms)} is not positive definite")
         return max(yy - float(b[idx] @ beta), 0.0), c
 
     model = list(forced)
