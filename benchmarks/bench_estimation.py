@@ -179,7 +179,8 @@ def table(results: dict) -> str:
         for r in g["rows"]:
             lines.append(f"    {r['samples']:7d} {r['seconds']:9.3f} {r['us_per_sample']:11.1f} "
                          f"{r['peak_bytes'] / 2**20:14.1f} {r['peak_bytes_per_sample']:14.0f}")
-        lines.append(f"    8N / (8 x N) = {g['linearity']:.3f} (target within 10% of 1)")
+        k = g["rows"][-1]["multiple"]
+        lines.append(f"    {k}N / ({k} x N) = {g['linearity']:.3f} (target: 8N within 10% of 8 x N)")
     n = results.get("maneuvers")
     if n:
         lines.append("(d) maneuvers   seconds   per maneuver")
