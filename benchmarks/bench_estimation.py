@@ -61,6 +61,33 @@ def benchmark_maneuver(total_seconds: float = 25.0, seed: int = 0):
     return c.maneuvers[MANEUVER_INDEX].log, c.aircraft
 
 
+def hour_log(seconds: float = 3600.0, rate_hz: float = 50.0, seed: int = 0):
+    """``(maneuver, aircraft)``: one long log at ``rate_hz`` (default a 1-hour, 50 Hz log, 180,001 samples):
+    the campaign's elevator pumping at a quarter of its amplitude, from 7,500 m (the glide and its
+    phugoid lose some 7 km in an hour; the altimeter's range is widened to hold it)."""
+    from dataclasses import replace
+
+    from ebm.atmosphere import density
+    from ebm.builtin_aircraft import builtin_aircraft
+    from ebm.flighttest.aero import TRUTH_AERO
+    from ebm.flighttest.campaign import CAMPAIGN_ALTITUDE
+    from ebm.flighttest.maneuvers import Schedule, campaign_programs
+    from ebm.flighttest.sensors import DEFAULT_RANGES, SensorModel
+    from ebm.flighttest.simulator import SimConfig, TruthModel
+
+    aircraft = builtin_aircraft()
+    Vs = TruthModel(aircraft, TRUTH_AERO["schweizer-2-32"](), (), SimConfig()).stall_speed(CAMPAIGN_ALTITUDE)
+    prog = campaign_programs(1, seed, Vs, aircraft.controls, TRIM_SECONDS, seconds - TRIM_SECONDS)[0]
+    h0 = 7500.0
+    same_qbar = float(np.sqrt(density(CAMPAIGN_ALTITUDE) / density(h0)))  # the campaign's margin above the stall
+    prog = replace(prog, name="hour-glide", h0=h0, V_trim=prog.V_trim * same_qbar,
+                   perturbation=Schedule(prog.perturbation.t, 0.25 * np.asarray(prog.perturbation.values)))
+    sim = SimConfig(rate_hz=2 * rate_hz if 2 * rate_hz >= 100 else 100.0)
+    sensors = SensorModel(sample_rate_hz=rate_hz, ranges={**DEFAULT_RANGES, "altimeter": (-2000.0, 10000.0)})
+    c = simulate_campaign(aircraft, programs=[prog], seed=seed, sensors=sensors, sim=sim)
+    return c.maneuvers[0].log, c.aircraft
+
+
 def best_of(fn, repeats: int) -> tuple[float, object]:
     """The shortest wall-clock time of ``repeats`` calls [s], and the last call's value."""
     best, value = np.inf, None
