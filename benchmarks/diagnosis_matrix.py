@@ -116,7 +116,8 @@ def render(rows, when: str = "") -> tuple[str, str]:
     found = sum(r.get("found", False) for r in one)
     within = sum(r.get("error", 9) <= 0.25 for r in one)
     imp30 = sum(r.get("improvement", 0) >= 0.30 for r in one)
-    errs = [r["error"] for r in one]; imps = [r["improvement"] for r in one]
+    errs = [r["error"] for r in one] or [float("nan")]  # a partial run may hold no single-effect row yet
+    imps = [r["improvement"] for r in one] or [float("nan")]
     both = sum(r.get("found", False) for r in two)
     quiet = sum(not r["claimed"] for r in none)
     secs = [r["seconds"] for r in rows]
