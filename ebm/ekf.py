@@ -71,7 +71,12 @@ class EKFModel:
 
 @dataclass(frozen=True)
 class FilterResult:
-    """Everything the filter computed, time first (N samples, n states, m channels).
+    """What the filter computed, time first (N samples, n states, m channels).
+
+    :func:`ekf` fills every field but the last three.  The compiled filter (:mod:`ebm.fastfilter`)
+    keeps only what its users need: ``t``, ``x_post``, ``innovation``, ``used``, ``nis`` and the
+    optional ``variance_post``, ``innovation_variance`` and ``log_det_D``; its matrix fields are None
+    (``method`` says which ran).
 
     Attributes
     ----------
@@ -87,27 +92,53 @@ class FilterResult:
     HtDinv_dz : (N, n)               H^T D^-1 dz over the used channels (smoother, Eq. 33)
     HtDinvH : (N, n, n)              H^T D^-1 H over the used channels (smoother, Eq. 34)
     nis : (N,)                       dz^T D^-1 dz over the used channels; NaN where none was used
+    variance_post : (N, n) or None   diag P_k(+), where ``P_post`` is not kept
+    innovation_variance : (N, m) or None  diag D over all channels, where ``D`` is not kept
+    log_det_D : (N,) or None         log det D over the used channels (NaN where none was used)
+    method : str                     'reference' (:func:`ekf`) or 'compiled' (:mod:`ebm.fastfilter`)
     """
 
     t: np.ndarray
-    x_prior: np.ndarray
-    x_post: np.ndarray
-    P_prior: np.ndarray
-    P_post: np.ndarray
-    Phi: np.ndarray
-    innovation: np.ndarray
-    D: np.ndarray
-    H: np.ndarray
-    K: np.ndarray
-    used: np.ndarray
-    HtDinv_dz: np.ndarray
-    HtDinvH: np.ndarray
-    nis: np.ndarray
+    x_prior: np.ndarray | None = None
+    x_post: np.ndarray | None = None
+    P_prior: np.ndarray | None = None
+    P_post: np.ndarray | None = None
+    Phi: np.ndarray | None = None
+    innovation: np.ndarray | None = None
+    D: np.ndarray | None = None
+    H: np.ndarray | None = None
+    K: np.ndarray | None = None
+    used: np.ndarray | None = None
+    HtDinv_dz: np.ndarray | None = None
+    HtDinvH: np.ndarray | None = None
+    nis: np.ndarray | None = None
+    variance_post: np.ndarray | None = None
+    innovation_variance: np.ndarray | None = None
+    log_det_D: np.ndarray | None = None
+    method: str = "reference"
+
+    def __post_init__(self):
+        missing = [k for k in ("x_post", "innovation", "used", "nis") if getattr(self, k) is None]
+        if missing:
+            raise ValueError(f"a FilterResult needs {', '.join(missing)}")
+        if self.P_post is None and self.variance_post is None:
+            raise ValueError("a FilterResult needs P_post or variance_post")
+        if self.D is None and self.innovation_variance is None:
+            raise ValueError("a FilterResult needs D or innovation_variance")
 
     @property
     def innovation_sigma(self) -> np.ndarray:
         """Predicted standard deviation of each innovation, sqrt(diag D), shape (N, m)."""
+        if self.D is None:
+            return np.sqrt(self.innovation_variance)
         return np.sqrt(np.diagonal(self.D, axis1=1, axis2=2))
+
+    @property
+    def sigma_post(self) -> np.ndarray:
+        """Standard deviation of each filtered state, sqrt(diag P_k(+)), shape (N, n)."""
+        if self.P_post is None:
+            return np.sqrt(self.variance_post)
+        return np.sqrt(np.diagonal(self.P_post, axis1=1, axis2=2))
 
 
 def _rk4_step(model: EKFModel, x: np.ndarray, h: float):

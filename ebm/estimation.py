@@ -35,6 +35,12 @@ Tuning, fixed for all maneuvers as in the paper (:class:`Tuning`):
   Kinetic and kinematic states get small densities for model error
   (:data:`DEFAULT_MODEL_NOISE`); the calibrations none (random constants, Eq. 7).
 
+The filter and smoother run compiled (:mod:`ebm.fastfilter`, the same numbers within 1e-9 at a
+fraction of the time) wherever that supports the model, which is every model this module builds
+(it falls back otherwise, e.g. for a layout with extra states); ``Tuning(reference_filter=True)``
+(or ``tuning_for(aircraft, reference_filter=True)``) runs the reference :func:`ebm.ekf.ekf` and
+:func:`ebm.smoother.mbf_smoother` instead.
+
 Every default can be overridden per state name in the aircraft file's
 ``filter`` section (``initial_sigma``, ``process_noise``, ``rk4_substeps``,
 ``trim_seconds``; the health check's ``health_window_seconds`` and
@@ -56,7 +62,7 @@ from .frozen import FrozenMap
 
 import numpy as np
 
-from . import dynamics, measurements
+from . import dynamics, fastfilter, measurements
 from .aircraft import Aircraft
 from .ekf import EKFModel, FilterError, FilterResult, ekf
 from .frames import quat_from_euler
@@ -67,7 +73,7 @@ from .states import GM_QUANTITIES, StateLayout
 
 __all__ = [
     "Tuning", "SmoothedHistory", "EstimationError", "EstimationProblem", "estimate", "estimation_problem",
-    "initial_state", "tuning_for",
+    "initial_state", "tuning_for", "filter_and_smooth",
     "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE", "ATTITUDE_GATE_DEG",
 ]
 
@@ -105,6 +111,8 @@ class Tuning:
     """Filter tuning: P0 standard deviations and Q densities per state name, RK4 substeps, trim length.
 
     ``force_bandwidth_hz`` and ``moment_bandwidth_hz`` set the Gauss-Markov noise (module docstring).
+    ``reference_filter`` runs the reference filter and smoother instead of the compiled ones
+    (:mod:`ebm.fastfilter`; the same estimates within 1e-9, the full matrices with ``keep_filter``).
     """
 
     initial_sigma: Mapping[str, float] = field(default_factory=dict)
@@ -115,6 +123,7 @@ class Tuning:
     moment_bandwidth_hz: float = 4.0
     use_attitude_reference: bool = False
     health: HealthConfig = HealthConfig()
+    reference_filter: bool = False
 
 
 def tuning_for(aircraft: Aircraft, **changes) -> Tuning:
@@ -303,6 +312,7 @@ def _normalize_quaternion(layout: StateLayout):
         x[qs] /= np.linalg.norm(x[qs])  # Eq. (22)
         return x
 
+    normalize.quaternion = (qs.start, qs.stop)  # what it normalises, for ebm.fastfilter
     return normalize
 
 
@@ -310,7 +320,9 @@ def _normalize_quaternion(layout: StateLayout):
 class EstimationProblem:
     """What the filter of one maneuver is given: the model (:class:`~ebm.ekf.EKFModel`), the sample
     times ``t`` (N,) [s], the measurements ``z`` (N, m) in SI (NaN where a channel is missing or gated),
-    the prior ``x0`` (n,), ``P0`` (n, n) at the first sample, the state layout and the channels of ``z``."""
+    the prior ``x0`` (n,), ``P0`` (n, n) at the first sample, the state layout and the channels of ``z``;
+    ``measurement_model`` is the model behind ``model``'s callbacks (what :mod:`ebm.fastfilter` compiles;
+    None where the callbacks are someone else's)."""
 
     model: EKFModel
     t: np.ndarray
@@ -320,6 +332,7 @@ class EstimationProblem:
     layout: StateLayout
     channels: tuple[str, ...]
     dropped_channels: tuple[str, ...] = ()
+    measurement_model: measurements.MeasurementModel | None = None
 
 
 def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None) -> EstimationProblem:
@@ -362,11 +375,30 @@ def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | 
         for c in ("phi", "psi"):
             if c in channels:
                 z[near_vertical, channels.index(c)] = np.nan
-    return EstimationProblem(model, maneuver.t, z, x0, _P0(layout, tuning), layout, channels, dropped)
+    return EstimationProblem(model, maneuver.t, z, x0, _P0(layout, tuning), layout, channels, dropped, mm)
+
+
+def filter_and_smooth(problem: EstimationProblem, reference: bool = False) -> tuple[FilterResult, SmootherResult]:
+    """Filter and smooth ``problem``: compiled (:mod:`ebm.fastfilter`) where it supports the model and
+    ``reference`` is false, else :func:`~ebm.ekf.ekf` and :func:`~ebm.smoother.mbf_smoother`.
+
+    Raises
+    ------
+    FilterError
+        The filter failed numerically (the message gives the time).
+    """
+    if not reference and fastfilter.unsupported_reason(problem) is None:
+        return fastfilter.filter_and_smooth(problem)
+    fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
+    return fr, mbf_smoother(fr, problem.model.normalize)
 
 
 def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None, keep_filter: bool = False) -> SmoothedHistory:
     """Filter and smooth one maneuver (module docstring).
+
+    ``keep_filter`` keeps the :class:`~ebm.ekf.FilterResult` and :class:`~ebm.smoother.SmootherResult`
+    (the compiled filter's lean ones: states, variances, innovations, D's diagonal and log det, NIS;
+    the reference's full matrices with ``tuning.reference_filter``).
 
     Raises
     ------
@@ -386,17 +418,16 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
             f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
         )
     problem = estimation_problem(maneuver, aircraft, tuning)
-    model, z, layout, channels = problem.model, problem.z, problem.layout, problem.channels
+    layout, channels = problem.layout, problem.channels
     try:
-        fr = ekf(model, problem.t, z, problem.x0, problem.P0)
+        fr, sm = filter_and_smooth(problem, reference=tuning.reference_filter)
     except FilterError as e:
         raise EstimationError(f"{maneuver.name}: the filter failed: {e}") from None
-    sm = mbf_smoother(fr, model.normalize)
     health = assess(fr, channels, tuning.health)
     return SmoothedHistory(
         name=maneuver.name, t=maneuver.t, layout=layout, channels=channels,
         x=sm.x, sigma=sm.sigma, x_filter=fr.x_post,
-        sigma_filter=np.sqrt(np.diagonal(fr.P_post, axis1=1, axis2=2)),
+        sigma_filter=fr.sigma_post,
         innovation=fr.innovation, innovation_sigma=fr.innovation_sigma, health=health, maneuver=maneuver,
         dropped_channels=problem.dropped_channels,
         filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,

@@ -84,7 +84,12 @@ def affected(channel: str, affects) -> bool:
 
 
 def filter_nll(fr) -> float:
-    """Negative log-likelihood of a filter run's innovations (constant terms dropped)."""
+    """Negative log-likelihood of a filter run's innovations (constant terms dropped):
+    ``sum_k 1/2 (nu_k^T D_k^-1 nu_k + log det D_k)`` over the channels used at each sample, from D itself
+    or, for the compiled filter's lean result (no D), from its NIS and log det D."""
+    if fr.D is None:
+        some = fr.used.any(axis=1)
+        return float(0.5 * np.sum(fr.nis[some] + fr.log_det_D[some]))
     total = 0.0
     for k in range(fr.t.size):
         used = fr.used[k]

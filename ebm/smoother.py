@@ -38,16 +38,26 @@ __all__ = ["SmootherResult", "mbf_smoother"]
 
 @dataclass(frozen=True)
 class SmootherResult:
-    """Smoothed states ``x`` (N, n) and covariances ``P`` (N, n, n) at the sample times ``t`` (N,)."""
+    """Smoothed states ``x`` (N, n) and covariances ``P`` (N, n, n) at the sample times ``t`` (N,).
+
+    The compiled smoother (:mod:`ebm.fastfilter`) keeps only the diagonal: ``P`` is None and
+    ``variance`` (N, n) holds diag P.
+    """
 
     t: np.ndarray
     x: np.ndarray
-    P: np.ndarray
+    P: np.ndarray | None = None
+    variance: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.P is None and self.variance is None:
+            raise ValueError("a SmootherResult needs P or variance")
 
     @property
     def sigma(self) -> np.ndarray:
         """Standard deviation of each smoothed state, shape (N, n)."""
-        return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
+        var = np.diagonal(self.P, axis1=1, axis2=2) if self.P is not None else self.variance
+        return np.sqrt(np.clip(var, 0.0, None))
 
 
 def mbf_smoother(result: FilterResult, normalize: Callable[[np.ndarray], np.ndarray] | None = None) -> SmootherResult:

@@ -1,0 +1,1256 @@
+"""Compiled extended Kalman filter and modified Bryson-Frazier smoother for the EBM model.
+
+The same filter as :func:`ebm.ekf.ekf` followed by :func:`ebm.smoother.mbf_smoother` on the model
+that :func:`ebm.estimation.estimation_problem` builds (Eqs. 2-36 of the paper), compiled with numba
+and written for the structure of that model.  :mod:`ebm.ekf` and :mod:`ebm.smoother` stay the
+reference: this module reproduces them to rounding (``tests/ebm/test_fastfilter.py`` holds it to
+1e-9) and :func:`ebm.estimation.estimate` falls back to them for anything it does not support
+(:func:`unsupported_reason`).
+
+Block structure
+---------------
+With the states of :mod:`ebm.states` in three blocks, kinematic ``K`` (u v w p q r q0..q3 z, 11),
+Gauss-Markov ``G`` (X X_dot X_ddot .. N N_ddot, 18) and calibrations ``C`` (gyro biases and vane
+calibrations, random constants), the Jacobian of Eq. (21) is::
+
+        | F_KK(x)  F_KG  0 |      F_KK  state dependent (Eqs. 2, 3, 5)
+    F = |   0      F_GG  0 |      F_KG  constant: X..N enter u_dot..r_dot (Eq. 2)
+        |   0       0    0 |      F_GG  constant: the triple-integrator shifts (Eq. 6b)
+
+and every product of such matrices keeps the form, so the transition matrix of a step (RK4 of
+``Phi_dot = F Phi``, Eq. 21) and its midpoint counterpart are::
+
+          | A  B   0 |      A (11 x 11), B (11 x 18): RK4 products of the stage Jacobians
+    Phi = | 0  S_G 0 |      S_G (18 x 18): block diagonal, one 3 x 3 block per quantity, state independent
+          | 0  0   I |      calibrations: identity
+
+The kernel computes only A, B and S_G (zero blocks are never multiplied), the covariance
+propagation ``P <- Phi P Phi^T + Q_d`` (Eq. 20 in its exact form, as :mod:`ebm.ekf`) as two
+block left-multiplications, and ``Q_d`` (Simpson, as the reference) from the diagonal Q as rank-one
+terms on the few states with process noise (kinematic and ``*_ddot``; the calibrations, random
+constants, have none unless tuned so, and then a diagonal term).  H (Eq. 24) has at most eight
+non-zeros per channel (:data:`_H_WIDTH`): products with it run over a fixed per-channel column
+pattern.  The update (Eqs. 23, 25, Joseph form of 26) works on ``U = P H^T`` and the Cholesky
+factor of D; the Joseph form is written out as
+``(I - K H) P (I - K H)^T + K R K^T = P + K E^T + E K^T`` with ``E = K D / 2 - P H^T``
+(algebraically identical, with D = H P H^T + R as computed), a rank-2m update of the lower
+triangle.
+
+Stored per sample
+-----------------
+For the backward pass (Eqs. 31-36), per sample k (n = 38 states, m = 14 channels, the counts of
+the default 38-state model with its 14 channels in parentheses):
+
+* x_k(+) (n) and P_k(+) packed lower triangle (n (n + 1) / 2 = 741);
+* the interval's transition blocks A (121), B (198) and S_G's diagonal blocks (6 x 3 x 3 = 54);
+* K_k^T (m x n = 532), zero rows for channels not used at k;
+* H_k's values on its column pattern (m x 8 = 112);
+* D_k^-1 over the used channels (m x m = 196), and ``c_k = H_k^T D_k^-1 dz_k`` (n = 38).
+
+That is 2030 doubles, 16,240 bytes per sample (:func:`stored_bytes_per_sample`), freed when the
+smoother has run.  The backward pass then needs no n x n x n product: with ``G = Lambda K``,
+``(I - K H)^T Lambda (I - K H) + H^T D^-1 H = Lambda - G H - (G H)^T + H^T (K^T G + D^-1) H``
+(Eq. 34), ``(I - K H)^T lambda = lambda - H^T (K^T lambda)`` (Eq. 33), and ``Phi^T Lambda Phi``
+(Eq. 32, exact over the interval as in :mod:`ebm.smoother`) by the blocks above.  The results
+kept are the filtered and smoothed states and variances (diagonals only), the innovations, the
+diagonal of D over all channels, log det D over the used channels (for the innovation likelihood
+of :func:`ebm.hypotheses.filter_nll`), the used mask and the NIS: 1166 bytes and n + 14 booleans
+per sample more.  A 1-hour 50 Hz log (180,000 samples) thus holds about 3.1 GB while it runs.
+
+Supported: the layout of :mod:`ebm.states` without ``extra`` states, any number of vanes, the
+channels of :mod:`ebm.measurements` (the attitude reference with its wrapped phi and psi
+included), diagonal Q and R, the quaternion normalisation of Eq. (22), any RK4 substep count.
+Anything else, or a model whose callbacks do not agree with the kernel's f, F, h, H at the
+prior, runs the reference (:func:`unsupported_reason` says why).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .dynamics import DynamicsParams
+from .ekf import FilterError, FilterResult
+from .measurements import ATTITUDE, WRAPPED_CHANNELS, MeasurementModel
+from .smoother import SmootherResult
+from .states import GM_QUANTITIES, S as _S, StateLayout
+
+try:  # numba is a dependency; without it every model runs the reference
+    from numba import njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):
+        return (lambda f: f) if not args or not callable(args[0]) else args[0]
+
+
+#: numba options of every kernel function: cached on disk; fused multiply-add and reassociated sums
+#: (rounding differences far below the 1e-9 the kernel is held to), never the no-NaN/no-inf flags
+#: (the filter checks for non-finite numbers)
+_JIT = dict(cache=True, fastmath={"contract", "reassoc"})
+
+__all__ = ["unsupported_reason", "filter_and_smooth", "kernel_model", "evaluate_model", "stored_bytes_per_sample",
+           "HAVE_NUMBA"]
+
+# --- the blocks, from ebm.states (the only place that knows indices) -----------------------------
+_NK = _S.GM.start  #: kinematic states u..z: the state-dependent part of the dynamics
+_G0, _G1 = _S.GM.start, _S.GM.stop  #: the Gauss-Markov block
+_NG = _G1 - _G0
+_C0 = _S.CAL.start  #: first calibration state; the calibrations run to the end (no extra states)
+_NGM = len(GM_QUANTITIES)  #: Gauss-Markov quantities X..N
+_GMO = _NG // _NGM  #: their order (value, rate, acceleration)
+_IU, _IV, _IW, _IP, _IQ, _IR = _S.IU, _S.IV, _S.IW, _S.IP, _S.IQ, _S.IR
+_IQ0, _IQ1, _IQ2, _IQ3 = _S.IQ0, _S.IQ1, _S.IQ2, _S.IQ3
+_IZPOS = _S.ZPOS
+_IX, _IY, _IZ, _IL, _IM, _IN = _S.IX, _S.IY, _S.IZ, _S.IL, _S.IM, _S.IN
+_IBP = _S.GYRO_BIAS.start
+_MOMENT_COLS = (_IL, _IM, _IN)
+assert _G0 == _NK and _C0 == _G1 and _NGM * _GMO == _NG, "the kernel's blocks K, G, C follow each other"
+
+# --- measurement channels ------------------------------------------------------------------------
+_AX, _AY, _AZ, _PDOT, _QDOT, _RDOT, _PM, _QM, _RM, _VM, _ALPHA, _BETA, _HM, _PHI, _THETA, _PSI = range(16)
+_CODES = {"ax": _AX, "ay": _AY, "az": _AZ, "pdot": _PDOT, "qdot": _QDOT, "rdot": _RDOT,
+          "p": _PM, "q": _QM, "r": _RM, "V": _VM, "h": _HM, "phi": _PHI, "theta": _THETA, "psi": _PSI}
+#: the most non-zeros of one row of H (a vane: u v w p q r, scale, bias)
+_H_WIDTH = 8
+
+#: relative agreement the model check asks of the callbacks and the kernel's f, F, h, H
+_CHECK_TOLERANCE = 1e-9
+
+
+class KernelModel(NamedTuple):
+    """The EBM model as arrays for the kernel (see :func:`kernel_model`).
+
+    cst (9,)          C1 C2 C4 C5 C6 C8 C9 C11 g of Eq. (2) [SI]
+    gyro (3, 3)       I^-1 [H_engine]x [1/s] (dynamics.InertiaConstants.gyro)
+    FKK0 (11, 11)     constant part of F_KK (the gyroscopic entries)
+    FKG (11, 18)      F_KG, and FGG (6, 3, 3) the diagonal blocks of F_GG: the constant blocks of F
+    kind (m,)         channel code per row of z
+    pos (m, 3)        sensor position per row [m] (accelerometer, probe, vane; zero otherwise)
+    cal (m, 2)        scale-factor and bias state of a vane row (-1 otherwise)
+    hcol (m, 8)       the columns of H a row can fill (-1 pads)
+    """
+
+    cst: np.ndarray
+    gyro: np.ndarray
+    FKK0: np.ndarray
+    FKG: np.ndarray
+    FGG: np.ndarray
+    kind: np.ndarray
+    pos: np.ndarray
+    cal: np.ndarray
+    hcol: np.ndarray
+
+
+# =================================================================================================
+# the model: f, F_KK, h, H for one state (Eqs. 2-18, 21, 24)
+
+
+@njit(**_JIT)
+def _f(x, km, out):
+    """``out = f(x)``: Eq. (2) kinetics, (3) quaternion kinematics, (5) altitude, (6b) Gauss-Markov
+    shifts, (7) zero for the calibrations."""
+    C1, C2, C4, C5, C6, C8, C9, C11, g = (km.cst[0], km.cst[1], km.cst[2], km.cst[3], km.cst[4], km.cst[5],
+                                          km.cst[6], km.cst[7], km.cst[8])
+    G = km.gyro
+    u, v, w, p, q, r = x[_IU], x[_IV], x[_IW], x[_IP], x[_IQ], x[_IR]
+    q0, q1, q2, q3 = x[_IQ0], x[_IQ1], x[_IQ2], x[_IQ3]
+    X, Y, Z, L, M, N = x[_IX], x[_IY], x[_IZ], x[_IL], x[_IM], x[_IN]
+    c13 = 2.0 * (q1 * q3 - q0 * q2)
+    c23 = 2.0 * (q2 * q3 + q0 * q1)
+    c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    out[:] = 0.0
+    out[_IU] = r * v - q * w + g * c13 + X  # Eq. (2)
+    out[_IV] = p * w - r * u + g * c23 + Y
+    out[_IW] = q * u - p * v + g * c33 + Z
+    out[_IP] = C1 * p * q + C2 * q * r + L + C4 * N + G[0, 0] * p + G[0, 1] * q + G[0, 2] * r
+    out[_IQ] = C5 * p * r + C6 * (r * r - p * p) + M + G[1, 0] * p + G[1, 1] * q + G[1, 2] * r
+    out[_IR] = C8 * p * q + C9 * q * r + C11 * L + N + G[2, 0] * p + G[2, 1] * q + G[2, 2] * r
+    out[_IQ0] = 0.5 * (-p * q1 - q * q2 - r * q3)  # Eq. (3)
+    out[_IQ1] = 0.5 * (p * q0 + r * q2 - q * q3)
+    out[_IQ2] = 0.5 * (q * q0 - r * q1 + p * q3)
+    out[_IQ3] = 0.5 * (r * q0 + q * q1 - p * q2)
+    out[_IZPOS] = c13 * u + c23 * v + c33 * w  # Eq. (5)
+    for b in range(_NGM):  # Eq. (6b): value' = rate, rate' = acceleration (the constant blocks of F_GG)
+        o = _G0 + _GMO * b
+        for i in range(_GMO):
+            s = 0.0
+            for j in range(_GMO):
+                s += km.FGG[b, i, j] * x[o + j]
+            out[o + i] = s
+
+
+@njit(**_JIT)
+def _jacobian_kk(x, km, F):
+    """``F = F_KK(x)``, the state-dependent block of Eq. (21) (dynamics._jacobian_one)."""
+    C1, C2, C5, C6, C8, C9, g = km.cst[0], km.cst[1], km.cst[3], km.cst[4], km.cst[5], km.cst[6], km.cst[8]
+    u, v, w, p, q, r = x[_IU], x[_IV], x[_IW], x[_IP], x[_IQ], x[_IR]
+    q0, q1, q2, q3 = x[_IQ0], x[_IQ1], x[_IQ2], x[_IQ3]
+    F[:, :] = km.FKK0
+    F[_IU, _IV], F[_IU, _IW], F[_IU, _IQ], F[_IU, _IR] = r, -q, -w, v
+    F[_IV, _IU], F[_IV, _IW], F[_IV, _IP], F[_IV, _IR] = -r, p, w, -u
+    F[_IW, _IU], F[_IW, _IV], F[_IW, _IP], F[_IW, _IQ] = q, -p, -v, u
+    d13 = (-2 * q2, 2 * q3, -2 * q0, 2 * q1)  # gradients of the gravity direction (Eq. 2) over q0..q3
+    d23 = (2 * q1, 2 * q0, 2 * q3, 2 * q2)
+    d33 = (2 * q0, -2 * q1, -2 * q2, 2 * q3)
+    for j in range(4):
+        F[_IU, _IQ0 + j] = g * d13[j]
+        F[_IV, _IQ0 + j] = g * d23[j]
+        F[_IW, _IQ0 + j] = g * d33[j]
+        F[_IZPOS, _IQ0 + j] = u * d13[j] + v * d23[j] + w * d33[j]  # Eq. (5)
+    F[_IP, _IP] += C1 * q
+    F[_IP, _IQ] += C1 * p + C2 * r
+    F[_IP, _IR] += C2 * q
+    F[_IQ, _IP] += C5 * r - 2.0 * C6 * p
+    F[_IQ, _IR] += C5 * p + 2.0 * C6 * r
+    F[_IR, _IP] += C8 * q
+    F[_IR, _IQ] += C8 * p + C9 * r
+    F[_IR, _IR] += C9 * q
+    hp, hq, hr = 0.5 * p, 0.5 * q, 0.5 * r  # Eq. (3): 1/2 Omega(omega) and 1/2 Xi(q)
+    F[_IQ0, _IQ1], F[_IQ0, _IQ2], F[_IQ0, _IQ3] = -hp, -hq, -hr
+    F[_IQ1, _IQ0], F[_IQ1, _IQ2], F[_IQ1, _IQ3] = hp, hr, -hq
+    F[_IQ2, _IQ0], F[_IQ2, _IQ1], F[_IQ2, _IQ3] = hq, -hr, hp
+    F[_IQ3, _IQ0], F[_IQ3, _IQ1], F[_IQ3, _IQ2] = hr, hq, -hp
+    F[_IQ0, _IQ0] = F[_IQ1, _IQ1] = F[_IQ2, _IQ2] = F[_IQ3, _IQ3] = 0.0
+    F[_IQ0, _IP], F[_IQ0, _IQ], F[_IQ0, _IR] = -0.5 * q1, -0.5 * q2, -0.5 * q3
+    F[_IQ1, _IP], F[_IQ1, _IQ], F[_IQ1, _IR] = 0.5 * q0, -0.5 * q3, 0.5 * q2
+    F[_IQ2, _IP], F[_IQ2, _IQ], F[_IQ2, _IR] = 0.5 * q3, 0.5 * q0, -0.5 * q1
+    F[_IQ3, _IP], F[_IQ3, _IQ], F[_IQ3, _IR] = -0.5 * q2, 0.5 * q1, 0.5 * q0
+    F[_IZPOS, _IU] = 2.0 * (q1 * q3 - q0 * q2)
+    F[_IZPOS, _IV] = 2.0 * (q2 * q3 + q0 * q1)
+    F[_IZPOS, _IW] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+
+
+@njit(**_JIT)
+def _rate_cross_jacobian(rx, ry, rz, M):
+    """``M = d(omega x r)/d(omega) = -[r]x`` (Eq. 13)."""
+    M[0, 0], M[0, 1], M[0, 2] = 0.0, rz, -ry
+    M[1, 0], M[1, 1], M[1, 2] = -rz, 0.0, rx
+    M[2, 0], M[2, 1], M[2, 2] = ry, -rx, 0.0
+
+
+@njit(**_JIT)
+def _measure(x, km, y, H):
+    """``y = h(x)`` (Eqs. 8-18 and the attitude reference) and ``H = dh/dx`` (Eq. 24), dense (m, n)."""
+    C1, C2, C4, C5, C6, C8, C9, C11 = (km.cst[0], km.cst[1], km.cst[2], km.cst[3], km.cst[4], km.cst[5],
+                                       km.cst[6], km.cst[7])
+    G = km.gyro
+    u, v, w, p, q, r = x[_IU], x[_IV], x[_IW], x[_IP], x[_IQ], x[_IR]
+    L, N = x[_IL], x[_IN]
+    # Eq. (2): the angular accelerations and their Jacobian (rate columns p q r, then L M N)
+    wd = np.empty(3)
+    wd[0] = C1 * p * q + C2 * q * r + L + C4 * N + G[0, 0] * p + G[0, 1] * q + G[0, 2] * r
+    wd[1] = C5 * p * r + C6 * (r * r - p * p) + x[_IM] + G[1, 0] * p + G[1, 1] * q + G[1, 2] * r
+    wd[2] = C8 * p * q + C9 * q * r + C11 * L + N + G[2, 0] * p + G[2, 1] * q + G[2, 2] * r
+    J = np.zeros((3, 6))
+    J[0, 0], J[0, 1], J[0, 2] = C1 * q, C1 * p + C2 * r, C2 * q
+    J[1, 0], J[1, 2] = C5 * r - 2.0 * C6 * p, C5 * p + 2.0 * C6 * r
+    J[2, 0], J[2, 1], J[2, 2] = C8 * q, C8 * p + C9 * r, C9 * q
+    for i in range(3):
+        for j in range(3):
+            J[i, j] += G[i, j]
+    J[0, 3], J[0, 5] = 1.0, C4
+    J[1, 4] = 1.0
+    J[2, 3], J[2, 5] = C11, 1.0
+    Mr = np.empty((3, 3))
+    q0, q1, q2, q3 = x[_IQ0], x[_IQ1], x[_IQ2], x[_IQ3]
+    m = km.kind.size
+    H[:, :] = 0.0
+    for i in range(m):
+        kind = km.kind[i]
+        rx, ry, rz = km.pos[i, 0], km.pos[i, 1], km.pos[i, 2]
+        if kind <= _AZ:  # Eq. (9): the accelerometers at r
+            pd, qd, rd = wd[0], wd[1], wd[2]
+            _rate_cross_jacobian(rx, ry, rz, Mr)
+            c = kind - _AX
+            if kind == _AX:
+                y[i] = x[_IX] - (q * q + r * r) * rx + (p * q - rd) * ry + (p * r + qd) * rz
+                d0, d1, d2 = q * ry + r * rz, -2.0 * q * rx + p * ry, -2.0 * r * rx + p * rz
+                force = _IX
+            elif kind == _AY:
+                y[i] = x[_IY] - (p * p + r * r) * ry + (p * q + rd) * rx + (q * r - pd) * rz
+                d0, d1, d2 = -2.0 * p * ry + q * rx, p * rx + r * rz, -2.0 * r * ry + q * rz
+                force = _IY
+            else:
+                y[i] = x[_IZ] - (p * p + q * q) * rz + (p * r - qd) * rx + (q * r + pd) * ry
+                d0, d1, d2 = -2.0 * p * rz + r * rx, -2.0 * q * rz + r * ry, p * rx + q * ry
+                force = _IZ
+            for j in range(3):  # through the angular accelerations: d(omega_dot x r)/d(omega_dot) = -[r]x
+                H[i, _IP + j] = Mr[c, 0] * J[0, j] + Mr[c, 1] * J[1, j] + Mr[c, 2] * J[2, j]
+                H[i, _MOMENT_COLS[j]] = Mr[c, 0] * J[0, 3 + j] + Mr[c, 1] * J[1, 3 + j] + Mr[c, 2] * J[2, 3 + j]
+            H[i, _IP] += d0  # the centripetal terms and the explicit rate factors
+            H[i, _IQ] += d1
+            H[i, _IR] += d2
+            H[i, force] += 1.0
+        elif kind <= _RDOT:  # Eq. (10)
+            c = kind - _PDOT
+            y[i] = wd[c]
+            for j in range(3):
+                H[i, _IP + j] = J[c, j]
+                H[i, _MOMENT_COLS[j]] = J[c, 3 + j]
+        elif kind <= _RM:  # Eq. (11): rate gyros with their biases
+            c = kind - _PM
+            y[i] = x[_IP + c] + x[_IBP + c]
+            H[i, _IP + c] = 1.0
+            H[i, _IBP + c] = 1.0
+        elif kind == _VM or kind == _ALPHA or kind == _BETA:  # Eqs. (12)-(17) at the sensor's position
+            u1 = u + (q * rz - r * ry)  # Eq. (13): v + omega x r
+            v1 = v + (r * rx - p * rz)
+            w1 = w + (p * ry - q * rx)
+            _rate_cross_jacobian(rx, ry, rz, Mr)
+            if kind == _VM:  # Eq. (12)
+                V = math.sqrt(u1 * u1 + v1 * v1 + w1 * w1)
+                y[i] = V
+                e0, e1, e2 = u1 / V, v1 / V, w1 / V
+                H[i, _IU], H[i, _IV], H[i, _IW] = e0, e1, e2
+                for j in range(3):
+                    H[i, _IP + j] = e0 * Mr[0, j] + e1 * Mr[1, j] + e2 * Mr[2, j]
+            else:  # Eqs. (14)-(17)
+                num = w1 if kind == _ALPHA else v1
+                den = u1 * u1 + num * num
+                angle = math.atan2(num, u1)
+                si, bi = km.cal[i, 0], km.cal[i, 1]
+                gain = 1.0 + x[si]
+                y[i] = gain * angle + x[bi]
+                g0 = -num / den
+                g1 = u1 / den if kind == _BETA else 0.0
+                g2 = u1 / den if kind == _ALPHA else 0.0
+                H[i, _IU], H[i, _IV], H[i, _IW] = gain * g0, gain * g1, gain * g2
+                for j in range(3):
+                    H[i, _IP + j] = gain * (g0 * Mr[0, j] + g1 * Mr[1, j] + g2 * Mr[2, j])
+                H[i, si] = angle
+                H[i, bi] = 1.0
+        elif kind == _HM:  # Eq. (18)
+            y[i] = -x[_IZPOS]
+            H[i, _IZPOS] = -1.0
+        else:  # the attitude reference: 3-2-1 Euler angles of the quaternion (measurements._euler)
+            if kind == _PHI or kind == _PSI:
+                if kind == _PHI:
+                    a, b = 2 * (q0 * q1 + q2 * q3), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+                    da = (2 * q1, 2 * q0, 2 * q3, 2 * q2)
+                    db = (2 * q0, -2 * q1, -2 * q2, 2 * q3)
+                else:
+                    a, b = 2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+                    da = (2 * q3, 2 * q2, 2 * q1, 2 * q0)
+                    db = (2 * q0, 2 * q1, -2 * q2, -2 * q3)
+                y[i] = math.atan2(a, b)
+                ab = a * a + b * b
+                for j in range(4):
+                    H[i, _IQ0 + j] = (b * da[j] - a * db[j]) / ab
+            else:
+                n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+                num = 2 * (q0 * q2 - q1 * q3)
+                s = min(max(num / n2, -1.0), 1.0)
+                y[i] = math.asin(s)
+                dnum = (2 * q2, -2 * q3, 2 * q0, -2 * q1)
+                qv = (q0, q1, q2, q3)
+                root = math.sqrt(max(1.0 - s * s, 1e-12))
+                for j in range(4):
+                    H[i, _IQ0 + j] = (dnum[j] / n2 - (num / n2**2) * 2 * qv[j]) / root
+
+
+# =================================================================================================
+# small dense helpers (contiguous 2-D arrays; zero entries of the left factor are skipped)
+
+
+@njit(**_JIT)
+def _mm_add(C, A, B, alpha):
+    """``C += alpha A B``."""
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            if a != 0.0:
+                a *= alpha
+                for j in range(B.shape[1]):
+                    C[i, j] += a * B[k, j]
+
+
+@njit(**_JIT)
+def _mtm_add(C, A, B, alpha):
+    """``C += alpha A^T B``."""
+    for k in range(A.shape[0]):
+        for i in range(A.shape[1]):
+            a = A[k, i]
+            if a != 0.0:
+                a *= alpha
+                for j in range(B.shape[1]):
+                    C[i, j] += a * B[k, j]
+
+
+@njit(**_JIT)
+def _set_identity(A):
+    A[:, :] = 0.0
+    for i in range(min(A.shape[0], A.shape[1])):
+        A[i, i] = 1.0
+
+
+@njit(**_JIT)
+def _transpose(A, out):
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[j, i] = A[i, j]
+
+
+@njit(**_JIT)
+def _symmetrize(P):
+    """``P <- (P + P^T) / 2``."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(i):
+            s = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = s
+            P[j, i] = s
+
+
+@njit(**_JIT)
+def _all_finite(a):
+    """Whether every entry of ``a`` is finite: ``v * 0`` is NaN exactly for a NaN or infinite ``v``."""
+    s = 0.0
+    for v in a.ravel():
+        s += v * 0.0
+    return s == 0.0
+
+
+# =================================================================================================
+# block-triangular matrices on the dynamic states K + G: the K rows [X_KK | X_KG] as one (11, 29)
+# array and the G block X_GG (18, 18); the G rows' K columns are zero
+
+
+@njit(**_JIT)
+def _gm_product(A, B, C):
+    """``C = A B`` for block-diagonal Gauss-Markov matrices, shape (6, 3, 3) (C must not alias)."""
+    for b in range(_NGM):
+        for i in range(_GMO):
+            for j in range(_GMO):
+                s = 0.0
+                for k in range(_GMO):
+                    s += A[b, i, k] * B[b, k, j]
+                C[b, i, j] = s
+
+
+@njit(**_JIT)
+def _kg_times_gm_add(C, A, B):
+    """``C += A B`` for A (11, 18) and a block-diagonal B (6, 3, 3) (C, A may be column slices)."""
+    for b in range(_NGM):
+        o = _GMO * b
+        for k in range(_GMO):
+            for j in range(_GMO):
+                v = B[b, k, j]
+                if v != 0.0:
+                    for i in range(A.shape[0]):
+                        C[i, o + j] += A[i, o + k] * v
+
+
+@njit(**_JIT)
+def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
+    """``C = A B`` for block upper-triangular A, B (K rows (11, 29), block-diagonal G blocks):
+    ``C_K = A_KK B_K + [0 | A_KG B_GG]``, ``C_GG = A_GG B_GG`` (``akk`` is scratch (11, 11);
+    C must not alias A or B)."""
+    akk[:, :] = AK[:, :_NK]
+    np.dot(akk, BK, CK)
+    _kg_times_gm_add(CK[:, _NK:], AK[:, _NK:], Bgg)
+    _gm_product(Agg, Bgg, Cgg)
+
+
+@njit(**_JIT)
+def _phi_left(PK, SG, X, out):
+    """``out = Phi X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
+    S_G block diagonal (6, 3, 3)) and X (n, p)."""
+    np.dot(PK, X[:_G1], out[:_NK])
+    p = X.shape[1]
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for i in range(_GMO):
+            for j in range(p):
+                out[o + i, j] = 0.0
+            for k in range(_GMO):
+                v = SG[b, i, k]
+                if v != 0.0:
+                    for j in range(p):
+                        out[o + i, j] += v * X[o + k, j]
+    out[_C0:] = X[_C0:]
+
+
+@njit(**_JIT)
+def _phit_left(PK, SG, X, out):
+    """``out = Phi^T X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
+    S_G block diagonal (6, 3, 3)) and X (n, p)."""
+    np.dot(PK.T, X[:_NK], out[:_G1])
+    p = X.shape[1]
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for k in range(_GMO):
+            for i in range(_GMO):
+                v = SG[b, k, i]
+                if v != 0.0:
+                    for j in range(p):
+                        out[o + i, j] += v * X[o + k, j]
+    out[_C0:] = X[_C0:]
+
+
+@njit(**_JIT)
+def _add_phi_q_phit(P, PK, SG, q, w, v):
+    """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
+    is ``PK[:, l]`` on K, and for a Gauss-Markov state its column of S_G's block on that block's
+    rows; a calibration's is its unit vector.  ``v`` is scratch (29,)."""
+    for l in range(_G1):
+        s = w * q[l]
+        if s == 0.0:
+            continue
+        for a in range(_NK):
+            v[a] = PK[a, l]
+        for a in range(_NG):
+            v[_G0 + a] = 0.0
+        hi = _NK
+        if l >= _G0:
+            b, j = (l - _G0) // _GMO, (l - _G0) % _GMO
+            for i in range(_GMO):
+                v[_G0 + _GMO * b + i] = SG[b, i, j]
+            hi = _G0 + _GMO * (b + 1)
+        for a in range(hi):
+            ca = s * v[a]
+            if ca != 0.0:
+                for c in range(hi):
+                    P[a, c] += ca * v[c]
+    for l in range(_C0, q.size):
+        P[l, l] += w * q[l]
+
+
+class _Step(NamedTuple):
+    """Work arrays of the propagation (allocated once per run): K rows (11, 29), block-diagonal
+    Gauss-Markov blocks (6, 3, 3)."""
+
+    xs: np.ndarray  # (4, n) stage states
+    ks: np.ndarray  # (4, n) stage derivatives
+    Fs: np.ndarray  # (4, 11, 11) stage Jacobians F_KK
+    LK: np.ndarray  # (4, 11, 29) RK4 stages of Phi_dot = F Phi, K rows
+    Lgg: np.ndarray  # (4, 6, 3, 3) and G blocks
+    PK: np.ndarray  # Phi of the step
+    SG: np.ndarray
+    MK: np.ndarray  # M = h/4 (F2 + F3) and its powers, for the midpoint transition
+    Mgg: np.ndarray
+    M2K: np.ndarray
+    M2gg: np.ndarray
+    HK: np.ndarray  # the midpoint transition Phi(h, h/2)
+    Hgg: np.ndarray
+    TK: np.ndarray  # Phi accumulated over the substeps of an interval, and scratch
+    Tgg: np.ndarray
+    UK: np.ndarray
+    Ugg: np.ndarray
+    akk: np.ndarray  # (11, 11)
+    v: np.ndarray  # (29,)
+    Y: np.ndarray  # (n, n)
+    Yt: np.ndarray  # (n, n)
+
+
+@njit(**_JIT)
+def _new_step(n):
+    nd = _G1
+    gm = (_NGM, _GMO, _GMO)
+    return _Step(np.empty((4, n)), np.empty((4, n)), np.empty((4, _NK, _NK)), np.empty((4, _NK, nd)),
+                 np.empty((4, _NGM, _GMO, _GMO)), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
+                 np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
+                 np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
+                 np.empty(gm), np.empty((_NK, _NK)), np.empty(nd), np.empty((n, n)), np.empty((n, n)))
+
+
+@njit(**_JIT)
+def _set_gm_identity(A):
+    for b in range(_NGM):
+        for i in range(_GMO):
+            for j in range(_GMO):
+                A[b, i, j] = 1.0 if i == j else 0.0
+
+
+@njit(**_JIT)
+def _rk4_step(x, P, h, km, q, ws):
+    """One RK4 step of length h (ekf._rk4_step and the covariance update of ekf._propagate):
+    x by Eq. (19), Phi by RK4 of Phi_dot = F Phi with the stages' Jacobians (Eq. 21),
+    ``P <- Phi P Phi^T + Q_d`` with ``Q_d`` by Simpson's rule (Eq. 20).  Leaves Phi in ws.PK, ws.SG."""
+    n = x.size
+    c = (0.0, 0.5 * h, 0.5 * h, h)
+    for s in range(4):  # Eq. (19): the stages
+        if s == 0:
+            ws.xs[0, :] = x
+        else:
+            for i in range(n):
+                ws.xs[s, i] = x[i] + c[s] * ws.ks[s - 1, i]
+        _f(ws.xs[s], km, ws.ks[s])
+        _jacobian_kk(ws.xs[s], km, ws.Fs[s])
+    for i in range(n):
+        x[i] = x[i] + (h / 6.0) * (ws.ks[0, i] + 2.0 * ws.ks[1, i] + 2.0 * ws.ks[2, i] + ws.ks[3, i])
+    # Eq. (21): L1 = F1, L_s = F_s (I + c_s L_{s-1}) = F_s + c_s (F_KK L_K + [0 | F_KG L_GG], F_GG L_GG)
+    for s in range(4):
+        LK, Lgg = ws.LK[s], ws.Lgg[s]
+        if s == 0:
+            LK[:, :_NK] = ws.Fs[0]
+            LK[:, _NK:] = km.FKG
+            Lgg[:, :, :] = km.FGG
+            continue
+        np.dot(ws.Fs[s], ws.LK[s - 1], LK)
+        _kg_times_gm_add(LK[:, _NK:], km.FKG, ws.Lgg[s - 1])
+        for i in range(_NK):
+            for j in range(_NK):
+                LK[i, j] = ws.Fs[s, i, j] + c[s] * LK[i, j]
+            for j in range(_NG):
+                LK[i, _NK + j] = km.FKG[i, j] + c[s] * LK[i, _NK + j]
+        _gm_product(km.FGG, ws.Lgg[s - 1], Lgg)
+        for b in range(_NGM):
+            for i in range(_GMO):
+                for j in range(_GMO):
+                    Lgg[b, i, j] = km.FGG[b, i, j] + c[s] * Lgg[b, i, j]
+    # Phi = I + h/6 (L1 + 2 L2 + 2 L3 + L4)
+    PK, SG = ws.PK, ws.SG
+    for i in range(_NK):
+        for j in range(_G1):
+            PK[i, j] = (h / 6.0) * (ws.LK[0, i, j] + 2.0 * ws.LK[1, i, j] + 2.0 * ws.LK[2, i, j] + ws.LK[3, i, j])
+        PK[i, i] += 1.0
+    for b in range(_NGM):
+        for i in range(_GMO):
+            for j in range(_GMO):
+                SG[b, i, j] = (h / 6.0) * (ws.Lgg[0, b, i, j] + 2.0 * ws.Lgg[1, b, i, j] + 2.0 * ws.Lgg[2, b, i, j]
+                                           + ws.Lgg[3, b, i, j])
+            SG[b, i, i] += 1.0
+    # Phi(h, h/2) = I + M + M^2/2 + M^3/6, M = h/4 (F2 + F3): the midpoint transition for Simpson's rule
+    MK, Mgg = ws.MK, ws.Mgg
+    for i in range(_NK):
+        for j in range(_NK):
+            MK[i, j] = 0.25 * h * (ws.Fs[1, i, j] + ws.Fs[2, i, j])
+        for j in range(_NG):
+            MK[i, _NK + j] = 0.25 * h * (km.FKG[i, j] + km.FKG[i, j])
+    for b in range(_NGM):
+        for i in range(_GMO):
+            for j in range(_GMO):
+                Mgg[b, i, j] = 0.25 * h * (km.FGG[b, i, j] + km.FGG[b, i, j])
+    _block_product(MK, Mgg, MK, Mgg, ws.M2K, ws.M2gg, ws.akk)  # M^2
+    _block_product(ws.M2K, ws.M2gg, MK, Mgg, ws.HK, ws.Hgg, ws.akk)  # M^3
+    for i in range(_NK):
+        for j in range(_G1):
+            ws.HK[i, j] = MK[i, j] + 0.5 * ws.M2K[i, j] + ws.HK[i, j] / 6.0
+        ws.HK[i, i] += 1.0
+    for b in range(_NGM):
+        for i in range(_GMO):
+            for j in range(_GMO):
+                ws.Hgg[b, i, j] = Mgg[b, i, j] + 0.5 * ws.M2gg[b, i, j] + ws.Hgg[b, i, j] / 6.0
+            ws.Hgg[b, i, i] += 1.0
+    # Eq. (20): P <- Phi P Phi^T + h/6 (Phi Q Phi^T + 4 Phi_half Q Phi_half^T + Q), symmetrised
+    _phi_left(PK, SG, P, ws.Y)
+    _transpose(ws.Y, ws.Yt)
+    _phi_left(PK, SG, ws.Yt, P)
+    _add_phi_q_phit(P, PK, SG, q, h / 6.0, ws.v)
+    _add_phi_q_phit(P, ws.HK, ws.Hgg, q, 4.0 * h / 6.0, ws.v)
+    for i in range(n):
+        P[i, i] += (h / 6.0) * q[i]
+    _symmetrize(P)
+
+
+class _Update(NamedTuple):
+    """Work arrays of the measurement update (allocated once per run), m channels, n states."""
+
+    y: np.ndarray  # (m,) h(x)
+    H: np.ndarray  # (m, n) dense H
+    UT: np.ndarray  # (m, n) (P H^T)^T over all channels
+    D: np.ndarray  # (m, m) over all channels
+    idx: np.ndarray  # (m,) the used channels
+    dz: np.ndarray  # (m,)
+    Lc: np.ndarray  # (m, m) Cholesky factor of D over the used channels
+    Du: np.ndarray  # (m, m) D over the used channels
+    e: np.ndarray  # (m,)
+    XJ: np.ndarray  # (2 m, n): K^T and E^T stacked
+    YJ: np.ndarray  # (2 m, n): E^T and K^T stacked
+    T: np.ndarray  # (n, n)
+
+
+@njit(**_JIT)
+def _new_update(n, m):
+    return _Update(np.empty(m), np.empty((m, n)), np.empty((m, n)), np.empty((m, m)), np.empty(m, np.int64),
+                   np.empty(m), np.empty((m, m)), np.empty((m, m)), np.empty(m), np.empty((2 * m, n)),
+                   np.empty((2 * m, n)), np.empty((n, n)))
+
+
+@njit(**_JIT)
+def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
+    """The measurement update at sample k (Eqs. 23-26, 29): x, P in place, and into ``out`` the
+    innovation, D's diagonal, used mask, NIS and log det D, and for the smoother K^T, H on its
+    pattern, D^-1 and ``H^T D^-1 dz``.  Returns False where D over the used channels is not
+    positive definite."""
+    innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec = out
+    n, m, W = x.size, zk.size, km.hcol.shape[1]
+    y, H, UT, D, idx, dz, Lc, Du, e = wu.y, wu.H, wu.UT, wu.D, wu.idx, wu.dz, wu.Lc, wu.Du, wu.e
+    _measure(x, km, y, H)
+    # U^T = H P along each row's column pattern; D = H P H^T + R over all channels (Eq. 29)
+    UT[:, :] = 0.0
+    for i in range(m):
+        for a in range(W):
+            col = km.hcol[i, a]
+            if col >= 0 and H[i, col] != 0.0:
+                hv = H[i, col]
+                for b in range(n):
+                    UT[i, b] += hv * P[col, b]
+    for i in range(m):
+        for j in range(i + 1):
+            s = 0.0
+            for a in range(W):
+                col = km.hcol[i, a]
+                if col >= 0:
+                    s += H[i, col] * UT[j, col]
+            D[i, j] = s
+            D[j, i] = s
+        D[i, i] += rdiag[i]
+        dvar[k, i] = D[i, i]
+    mu = 0
+    for i in range(m):
+        if math.isfinite(zk[i]):
+            idx[mu] = i
+            mu += 1
+            used[k, i] = True
+    if mu == 0:
+        return True  # a pure prediction
+    for a in range(mu):
+        i = idx[a]
+        d = zk[i] - y[i]
+        if wrapped[i]:
+            d = math.atan2(math.sin(d), math.cos(d))  # the short way round
+        dz[a] = d
+        for b in range(mu):
+            Du[a, b] = D[i, idx[b]]
+    # Cholesky D_u = Lc Lc^T
+    for a in range(mu):
+        for b in range(a + 1):
+            s = Du[a, b]
+            for c in range(b):
+                s -= Lc[a, c] * Lc[b, c]
+            if a == b:
+                if not s > 0.0:
+                    return False
+                Lc[a, a] = math.sqrt(s)
+            else:
+                Lc[a, b] = s / Lc[b, b]
+    # Eq. (23): K^T = D_u^-1 (P H_u^T)^T, forward and back substitution on the rows (XJ[:mu])
+    Ku = wu.XJ[:mu]
+    for a in range(mu):
+        Ku[a, :] = UT[idx[a]]
+        for c in range(a):
+            lv = Lc[a, c]
+            for b in range(n):
+                Ku[a, b] -= lv * Ku[c, b]
+        inv = 1.0 / Lc[a, a]
+        for b in range(n):
+            Ku[a, b] *= inv
+    for a in range(mu - 1, -1, -1):
+        for c in range(a + 1, mu):
+            lv = Lc[c, a]
+            for b in range(n):
+                Ku[a, b] -= lv * Ku[c, b]
+        inv = 1.0 / Lc[a, a]
+        for b in range(n):
+            Ku[a, b] *= inv
+    # the whitened innovation Lc^-1 dz: NIS and log det D_u
+    ld = 0.0
+    for a in range(mu):
+        s = dz[a]
+        for c in range(a):
+            s -= Lc[a, c] * e[c]
+        e[a] = s / Lc[a, a]
+        ld += 2.0 * math.log(Lc[a, a])
+    nk = 0.0
+    for a in range(mu):
+        nk += e[a] * e[a]
+    nis[k] = nk
+    logdet[k] = ld
+    for a in range(mu):  # Eq. (25)
+        for b in range(n):
+            x[b] += Ku[a, b] * dz[a]
+    # Joseph form of Eq. (26): P + K E^T + E K^T with E^T = D_u K^T / 2 - (P H_u^T)^T
+    Eu = wu.YJ[:mu]
+    np.dot(Du[:mu, :mu].copy(), Ku, Eu)
+    for a in range(mu):
+        for b in range(n):
+            Eu[a, b] = 0.5 * Eu[a, b] - UT[idx[a], b]
+    wu.XJ[mu:2 * mu] = Eu
+    wu.YJ[mu:2 * mu] = Ku
+    np.dot(wu.XJ[:2 * mu].T, wu.YJ[:2 * mu], wu.T)
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += wu.T[i, j]
+    _symmetrize(P)
+    _normalize_quaternion(x)  # Eq. (22)
+    # what the smoother needs: K^T, H on its pattern, D_u^-1 and H^T D_u^-1 dz
+    for a in range(mu):
+        i = idx[a]
+        innov[k, i] = dz[a]
+        KT[k, i] = Ku[a]
+        for c in range(W):
+            col = km.hcol[i, c]
+            if col >= 0:
+                Hc[k, i, c] = H[i, col]
+    for c in range(mu):  # D_u^-1 = Lc^-T Lc^-1, column by column
+        for a in range(c):  # Lc g = e_c: g is zero above c
+            e[a] = 0.0
+        for a in range(c, mu):
+            s = 1.0 if a == c else 0.0
+            for b in range(c, a):
+                s -= Lc[a, b] * e[b]
+            e[a] = s / Lc[a, a]
+        for a in range(mu - 1, -1, -1):  # Lc^T column = g
+            s = e[a]
+            for b in range(a + 1, mu):
+                s -= Lc[b, a] * Dinv[k, idx[b], idx[c]]
+            Dinv[k, idx[a], idx[c]] = s / Lc[a, a]
+    for a in range(mu):
+        s = 0.0
+        for c in range(mu):
+            s += Dinv[k, idx[a], idx[c]] * dz[c]
+        i = idx[a]
+        for c in range(W):
+            col = km.hcol[i, c]
+            if col >= 0:
+                cvec[k, col] += H[i, col] * s
+    return True
+
+
+# =================================================================================================
+# the forward and backward passes
+
+
+@njit(**_JIT)
+def _normalize_quaternion(x):
+    """Eq. (22)."""
+    s = math.sqrt(x[_IQ0] ** 2 + x[_IQ1] ** 2 + x[_IQ2] ** 2 + x[_IQ3] ** 2)
+    for i in range(_IQ0, _IQ3 + 1):
+        x[i] /= s
+
+
+@njit(**_JIT)
+def _pack_lower(P, out):
+    k = 0
+    for i in range(P.shape[0]):
+        for j in range(i + 1):
+            out[k] = P[i, j]
+            k += 1
+
+
+@njit(**_JIT)
+def _unpack_lower(packed, P):
+    k = 0
+    for i in range(P.shape[0]):
+        for j in range(i + 1):
+            P[i, j] = packed[k]
+            P[j, i] = packed[k]
+            k += 1
+
+
+@njit(**_JIT)
+def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
+    """Filter (Eqs. 19-26) and smooth (Eqs. 27-36).  Returns ``(status, k, results)``: status 0 ok,
+    1 initial state not finite, 2 not finite after the propagation to sample k, 3 D not positive
+    definite at k, 4 not finite after the update at k; results ``(xf, vf, innov, dvar, used, nis,
+    logdet, xs, vs)``."""
+    status, k, result, stored = _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km)
+    if status == 0:
+        xf, vf, innov, dvar, used, nis, logdet, xs, vs = result
+        Ppost, PhK, PhS, KT, Hc, Dinv, cvec = stored
+        _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs)
+    return status, k, result
+
+
+@njit(**_JIT)
+def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
+    """The filter (Eqs. 19-26): ``(status, k, results, stored)`` (:func:`_run`; ``stored`` the
+    backward pass's arrays, module docstring)."""
+    N, m = z.shape
+    n = x0.size
+    W = km.hcol.shape[1]
+    # kept
+    xf = np.empty((N, n))
+    vf = np.empty((N, n))
+    innov = np.full((N, m), np.nan)
+    dvar = np.empty((N, m))
+    used = np.zeros((N, m), np.bool_)
+    nis = np.full(N, np.nan)
+    logdet = np.full(N, np.nan)
+    xs = np.empty((N, n))
+    vs = np.empty((N, n))
+    # for the backward pass only (module docstring)
+    Ppost = np.empty((N, n * (n + 1) // 2))
+    PhK = np.empty((N, _NK, _G1))
+    PhS = np.empty((N, _NGM, _GMO, _GMO))
+    KT = np.zeros((N, m, n))
+    Hc = np.zeros((N, m, W))
+    Dinv = np.zeros((N, m, m))
+    cvec = np.zeros((N, n))
+    result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs)
+    stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
+    update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
+    if not (_all_finite(x0) and _all_finite(P0)):
+        return 1, 0, result, stored
+    ws = _new_step(n)
+    wu = _new_update(n, m)
+    x = x0.copy()
+    P = P0.copy()
+    for k in range(N):
+        # propagation from t_{k-1}(+) to t_k(-) (Eqs. 19-21), Phi accumulated over the substeps in ws.TK, ws.Tgg
+        ws.TK[:, :] = 0.0
+        for i in range(_NK):
+            ws.TK[i, i] = 1.0
+        _set_gm_identity(ws.Tgg)
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            steps = max(substeps, int(math.ceil(substeps * dt / dt_nominal - 1e-9)))
+            h = dt / steps
+            for step in range(steps):
+                _rk4_step(x, P, h, km, q, ws)
+                if step == 0:
+                    ws.TK[:, :] = ws.PK
+                    ws.Tgg[:, :, :] = ws.SG
+                else:
+                    _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk)
+                    ws.TK[:, :] = ws.UK
+                    ws.Tgg[:, :, :] = ws.Ugg
+        if not (_all_finite(x) and _all_finite(P)):
+            return 2, k, result, stored
+        PhK[k] = ws.TK
+        PhS[k] = ws.Tgg
+        if not _update(x, P, z[k], km, rdiag, wrapped, wu, update_out, k):
+            return 3, k, result, stored
+        if not (_all_finite(x) and _all_finite(P)):
+            return 4, k, result, stored
+        xf[k] = x
+        for i in range(n):
+            vf[k, i] = P[i, i]
+        _pack_lower(P, Ppost[k])
+    return 0, 0, result, stored
+
+
+@njit(**_JIT)
+def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
+    """The modified Bryson-Frazier smoother (Eqs. 27-36) over the forward pass's stored arrays:
+    smoothed states ``xs`` and variances ``vs`` (N, n)."""
+    N, n = xf.shape
+    m = used.shape[1]
+    W = km.hcol.shape[1]
+    P = np.empty((n, n))
+    idx = np.empty(m, np.int64)
+    lam = np.zeros(n)  # lambda_N(+) = 0 and Lambda_N(+) = 0: with the update below, Eqs. (27)-(28)
+    Lam = np.zeros((n, n))
+    T = np.empty((n, n))
+    Wk = np.empty((n, n))
+    YT = np.empty((n, n))
+    GT = np.empty((m, n))
+    Z = np.empty((m, n))
+    X = np.empty((m, m))
+    a_m = np.empty(m)
+    tmp = np.empty(n)
+    for k in range(N - 1, -1, -1):
+        _unpack_lower(Ppost[k], P)
+        # Eq. (35): x_k = x_k(+) - P_k(+) lambda_k(+), renormalised (Eq. 22)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += P[i, j] * lam[j]
+            xs[k, i] = xf[k, i] - s
+        _normalize_quaternion(xs[k])
+        # Eq. (36), the diagonal: P_k(+) - P_k(+) Lambda_k(+) P_k(+)
+        np.dot(P, Lam, T)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += T[i, j] * P[i, j]
+            vs[k, i] = P[i, i] - s
+        mu = 0
+        for i in range(m):
+            if used[k, i]:
+                idx[mu] = i
+                mu += 1
+        if mu > 0:
+            KTk = KT[k]  # zero rows for the channels not used
+            # Eq. (33): lambda(-) = lambda(+) - H^T (K^T lambda(+)) - H^T D^-1 dz
+            for a in range(mu):
+                s = 0.0
+                for b in range(n):
+                    s += KTk[idx[a], b] * lam[b]
+                a_m[a] = s
+            for a in range(mu):
+                i = idx[a]
+                for c in range(W):
+                    col = km.hcol[i, c]
+                    if col >= 0:
+                        lam[col] -= Hc[k, i, c] * a_m[a]
+            for b in range(n):
+                lam[b] -= cvec[k, b]
+            # Eq. (34): Lambda(-) = Lambda - G H - (G H)^T + H^T (K^T G + D^-1) H with G = Lambda K
+            np.dot(KTk, Lam, GT)  # G^T (Lambda symmetric)
+            np.dot(KTk, GT.T, X)  # K^T G
+            YT[:, :] = 0.0  # (G H)^T, rows on H's columns
+            Z[:, :] = 0.0  # (K^T G + D^-1) H
+            for a in range(mu):
+                i = idx[a]
+                for c in range(W):
+                    col = km.hcol[i, c]
+                    if col >= 0:
+                        hv = Hc[k, i, c]
+                        if hv != 0.0:
+                            for b in range(n):
+                                YT[col, b] += hv * GT[i, b]
+                            for a2 in range(mu):
+                                i2 = idx[a2]
+                                Z[i2, col] += (X[i2, i] + Dinv[k, i2, i]) * hv
+            for a in range(mu):  # + H^T Z
+                i = idx[a]
+                for c in range(W):
+                    col = km.hcol[i, c]
+                    if col >= 0:
+                        hv = Hc[k, i, c]
+                        if hv != 0.0:
+                            for b in range(n):
+                                Lam[col, b] += hv * Z[i, b]
+            for i in range(n):  # - G H - (G H)^T, symmetrised
+                for j in range(i + 1):
+                    s = 0.5 * (Lam[i, j] + Lam[j, i]) - (YT[i, j] + YT[j, i])
+                    Lam[i, j] = s
+                    Lam[j, i] = s
+        if k > 0:
+            # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
+            PK, SG = PhK[k], PhS[k]
+            for j in range(_G1):
+                s = 0.0
+                for i in range(_NK):
+                    s += PK[i, j] * lam[i]
+                tmp[j] = s
+            for b in range(_NGM):
+                o = _G0 + _GMO * b
+                for j in range(_GMO):
+                    s = 0.0
+                    for i in range(_GMO):
+                        s += SG[b, i, j] * lam[o + i]
+                    tmp[o + j] += s
+            for i in range(_C0, n):
+                tmp[i] = lam[i]
+            lam[:] = tmp
+            _phit_left(PK, SG, Lam, Wk)
+            _transpose(Wk, T)
+            _phit_left(PK, SG, T, Lam)
+            _symmetrize(Lam)
+
+
+# =================================================================================================
+# Python side
+
+
+def _h_pattern(code: int, cal) -> list[int]:
+    """The columns of H that a channel's row can fill (a superset of its non-zeros)."""
+    S = _S
+    rates = [S.IP, S.IQ, S.IR]
+    moments = [S.IL, S.IM, S.IN]
+    if code <= _AZ:
+        return rates + moments + [(S.IX, S.IY, S.IZ)[code - _AX]]
+    if code <= _RDOT:
+        return rates + moments
+    if code <= _RM:
+        return [rates[code - _PM], S.GYRO_BIAS.start + code - _PM]
+    if code == _VM:
+        return [S.IU, S.IV, S.IW] + rates
+    if code in (_ALPHA, _BETA):
+        return [S.IU, S.IV, S.IW] + rates + [int(cal[0]), int(cal[1])]
+    if code == _HM:
+        return [S.ZPOS]
+    return list(range(S.QUAT.start, S.QUAT.stop))
+
+
+def kernel_model(mm: MeasurementModel) -> KernelModel:
+    """The kernel's arrays for the dynamics and measurement model ``mm`` (its ``dynamics`` and sensors).
+
+    Raises
+    ------
+    ValueError
+        A layout or channel the kernel does not support (:func:`unsupported_reason` checks first).
+    """
+    dp: DynamicsParams = mm.dynamics
+    layout: StateLayout = dp.layout
+    if layout.extra:
+        raise ValueError(f"augmented layout with extra states {layout.extra}")
+    c = dp.constants
+    T = np.asarray(dp._F_template)
+    K, G, C = slice(0, _NK), slice(_G0, _G1), slice(_C0, layout.n)
+    if np.any(T[G, K]) or np.any(T[C, :]) or np.any(T[:, C]):
+        raise ValueError("the constant part of F is not block upper triangular with static calibrations")
+    FGG = T[G, G]
+    mask = np.kron(np.eye(_NGM), np.ones((_GMO, _GMO)))
+    if np.any(FGG[mask == 0]):
+        raise ValueError("the Gauss-Markov blocks are coupled")
+    FGG = np.array([FGG[_GMO * b:_GMO * (b + 1), _GMO * b:_GMO * (b + 1)] for b in range(_NGM)])
+    m = len(mm.channels)
+    kind = np.empty(m, np.int64)
+    pos = np.zeros((m, 3))
+    cal = np.full((m, 2), -1, np.int64)
+    hcol = np.full((m, _H_WIDTH), -1, np.int64)
+    vanes = {v.name: v for v in mm.vanes}
+    for i, ch in enumerate(mm.channels):
+        if ch in vanes:
+            vane = vanes[ch]
+            kind[i] = _ALPHA if vane.kind == "alpha" else _BETA
+            pos[i] = vane.position
+            cal[i] = (vane.scale_index, vane.bias_index)
+        elif ch in _CODES:
+            kind[i] = _CODES[ch]
+            if kind[i] <= _AZ:
+                pos[i] = mm.accelerometer_position
+            elif kind[i] == _VM:
+                pos[i] = mm.airspeed_position
+        else:
+            raise ValueError(f"channel '{ch}' is not one the kernel knows")
+        cols = _h_pattern(int(kind[i]), cal[i])
+        hcol[i, : len(cols)] = cols
+    return KernelModel(
+        cst=np.array([c.C1, c.C2, c.C4, c.C5, c.C6, c.C8, c.C9, c.C11, dp.g], dtype=float),
+        gyro=np.ascontiguousarray(c.gyro, dtype=float),
+        FKK0=np.ascontiguousarray(T[K, K]), FKG=np.ascontiguousarray(T[K, G]), FGG=FGG,
+        kind=kind, pos=pos, cal=cal, hcol=hcol,
+    )
+
+
+@njit(**_JIT)
+def _evaluate(x, km):
+    n = x.size
+    fx = np.empty(n)
+    _f(x, km, fx)
+    F = np.zeros((n, n))
+    Fkk = np.empty((_NK, _NK))
+    _jacobian_kk(x, km, Fkk)
+    F[:_NK, :_NK] = Fkk
+    F[:_NK, _G0:_G1] = km.FKG
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        F[o:o + _GMO, o:o + _GMO] = km.FGG[b]
+    m = km.kind.size
+    y = np.empty(m)
+    H = np.empty((m, n))
+    _measure(x, km, y, H)
+    return fx, F, y, H
+
+
+def evaluate_model(km: KernelModel, x: np.ndarray):
+    """The kernel's ``f(x)`` (n,), ``F(x)`` (n, n), ``h(x)`` (m,) and ``H(x)`` (m, n), as the filter sees them
+    (H restricted to each channel's column pattern), for checks against :mod:`ebm.dynamics` and
+    :mod:`ebm.measurements`."""
+    fx, F, y, H = _evaluate(np.ascontiguousarray(x, dtype=float), km)
+    keep = np.zeros_like(H, dtype=bool)
+    for i in range(H.shape[0]):
+        cols = km.hcol[i][km.hcol[i] >= 0]
+        keep[i, cols] = True
+    return fx, F, y, np.where(keep, H, 0.0)
+
+
+def _close(a, b) -> bool:
+    return bool(np.all(np.abs(np.asarray(a) - np.asarray(b)) <= _CHECK_TOLERANCE * (1.0 + np.abs(b))))
+
+
+def unsupported_reason(problem) -> str | None:
+    """Why the kernel cannot run ``problem`` (an :class:`~ebm.estimation.EstimationProblem`), or None.
+
+    Supported: a problem built by :func:`~ebm.estimation.estimation_problem` (it carries its
+    ``measurement_model``) for a layout without extra states, with diagonal Q and R, the quaternion
+    normalisation and wrapped phi/psi of that function, and callbacks that agree with the kernel's
+    f, F, h, H (within 1e-9 relative) at the prior and at a perturbed prior.
+    """
+    if not HAVE_NUMBA:
+        return "numba is not installed"
+    mm = getattr(problem, "measurement_model", None)
+    if mm is None:
+        return "the problem carries no measurement model (not built by estimation_problem)"
+    model, layout = problem.model, problem.layout
+    if layout.extra:
+        return f"the layout has extra states {layout.extra}"
+    if mm.layout != layout or tuple(mm.channels) != tuple(problem.channels):
+        return "the measurement model does not match the problem's layout and channels"
+    n, m = layout.n, len(problem.channels)
+    Q, R = np.asarray(model.Q), np.asarray(model.R)
+    if Q.shape != (n, n) or R.shape != (m, m) or problem.z.shape[1:] != (m,) or problem.x0.shape != (n,):
+        return "shapes do not match the layout and channels"
+    if np.any(Q - np.diag(np.diag(Q))) or np.any(R - np.diag(np.diag(R))):
+        return "Q or R is not diagonal"
+    if getattr(model.normalize, "quaternion", None) != (layout.QUAT.start, layout.QUAT.stop):
+        return "the normalisation is not the quaternion's (Eq. 22)"
+    wrapped = np.zeros(m, bool) if model.wrapped is None else np.asarray(model.wrapped, bool)
+    if not np.array_equal(wrapped, [c in WRAPPED_CHANNELS for c in problem.channels]):
+        return "wrapped channels other than phi and psi"
+    if int(model.substeps) < 1:
+        return "fewer than one RK4 step per interval"
+    try:
+        km = kernel_model(mm)
+    except ValueError as e:
+        return str(e)
+    if not np.all(np.isfinite(problem.x0)):
+        return None  # nothing to compare at; the kernel reports it as the reference does (FilterError)
+    shift = np.sin(np.arange(1.0, n + 1.0))  # a deterministic perturbation of every state
+    for x in (problem.x0, problem.x0 + 0.01 * shift):
+        fx, F, y, H = evaluate_model(km, x)
+        if not (_close(fx, model.f(x)) and _close(F, model.F(x)) and _close(H, model.H(x))):
+            return "the model's f, F or H differ from the kernel's"
+        yr = model.h(x)
+        if any(c in ATTITUDE for c in problem.channels):  # compare angles the short way round
+            d = np.where(wrapped, np.angle(np.exp(1j * (y - yr))), y - yr)
+            if not np.all(np.abs(d) <= _CHECK_TOLERANCE * (1.0 + np.abs(yr))):
+                return "the model's h differs from the kernel's"
+        elif not _close(y, yr):
+            return "the model's h differs from the kernel's"
+    return None
+
+
+def stored_bytes_per_sample(n: int = _S.n, m: int = 14) -> int:
+    """Bytes the kernel stores per sample for ``n`` states and ``m`` channels: the backward pass's
+    arrays and the results (module docstring)."""
+    backward = n + n * (n + 1) // 2 + _NK * _NK + _NK * _NG + _NGM * _GMO * _GMO + m * n + m * _H_WIDTH + m * m + n
+    kept = 4 * n + 2 * m + 2  # x and variance filtered and smoothed (x_post counted above), innovation, D diag, nis, log det
+    return 8 * (backward + kept - n) + m  # x_post once; the used mask one byte per channel
+
+
+_MESSAGES = {
+    1: "the initial state or covariance is not finite",
+    2: "state or covariance is not finite at t = {t:.3f} s",
+    3: "innovation covariance is not positive definite at t = {t:.3f} s",
+    4: "state or covariance is not finite after the update at t = {t:.3f} s",
+}
+
+
+def filter_and_smooth(problem) -> tuple[FilterResult, SmootherResult]:
+    """Run the compiled filter and smoother on ``problem`` (check :func:`unsupported_reason` first).
+
+    Returns the lean :class:`~ebm.ekf.FilterResult` (``x_post``, ``variance_post``, ``innovation``,
+    ``innovation_variance``, ``log_det_D``, ``used``, ``nis``; no matrices) and a
+    :class:`~ebm.smoother.SmootherResult` with ``x`` and ``variance`` (no P).
+
+    Raises
+    ------
+    FilterError
+        As :func:`ebm.ekf.ekf`, with the same messages.
+    ValueError
+        Shapes that do not match.
+    """
+    reason = unsupported_reason(problem)
+    if reason is not None:
+        raise ValueError(f"the compiled filter does not support this problem: {reason}")
+    model = problem.model
+    t = np.ascontiguousarray(problem.t, dtype=float)
+    z = np.ascontiguousarray(problem.z, dtype=float)
+    N, m = z.shape
+    n = problem.x0.size
+    if t.shape != (N,):
+        raise ValueError(f"t must have shape ({N},) like z's first axis, got {t.shape}")
+    if problem.P0.shape != (n, n):
+        raise ValueError(f"P0 must have shape ({n}, {n}), got {problem.P0.shape}")
+    km = kernel_model(problem.measurement_model)
+    dt_nominal = float(np.median(np.diff(t))) if N > 1 else 1.0
+    wrapped = np.zeros(m, bool) if model.wrapped is None else np.asarray(model.wrapped, bool)
+    status, k, out = _run(t, z, np.ascontiguousarray(problem.x0, dtype=float),
+                          np.ascontiguousarray(problem.P0, dtype=float), np.ascontiguousarray(np.diag(model.Q)),
+                          np.ascontiguousarray(np.diag(model.R)), wrapped, int(model.substeps), dt_nominal, km)
+    if status:
+        raise FilterError(_MESSAGES[status].format(t=t[k]))
+    xf, vf, innov, dvar, used, nis, logdet, xs, vs = out
+    fr = FilterResult(t=t, x_post=xf, variance_post=vf, innovation=innov, innovation_variance=dvar,
+                      log_det_D=logdet, used=used, nis=nis, method="compiled")
+    return fr, SmootherResult(t=t, x=xs, variance=vs)
