@@ -6,10 +6,13 @@ On one core (the BLAS thread pools are set to one thread before numpy loads), in
 synthetic maneuvers of the default Schweizer 2-32 campaign (``04-random-1``: all three axes excited):
 
 (a) ``ekf`` + ``mbf_smoother`` of one 25 s, 20 Hz maneuver of the 38-state model (501 samples), best of
-    several runs, and ``estimate`` around it (model building, the health check);
+    several runs: the reference (``ebm.ekf``, ``ebm.smoother``) and the compiled kernel
+    (``ebm.fastfilter``, what ``estimate`` runs; its JIT compilation, or loading it from numba's cache,
+    is timed separately and excluded from the runs), how far the compiled estimates are from the
+    reference's, and ``estimate`` around it (model building, the health check);
 (b) the same filtering and smoothing done by the filterpy baseline (``filterpy_baseline.py``: filterpy's
     ExtendedKalmanFilter with ebm's model and discretisation, an RTS pass over the stored matrices), on
-    the same data in the same process, with the ratio and how far its smoothed states are from ebm's;
+    the same data in the same process, with the ratios and how far its smoothed states are from ebm's;
 (c) a whole 15-maneuver campaign (the paper's 15, 561 samples each) through estimation, modeling and
     validation (``ebm.pipeline.run``), with the time per stage;
 (d) how the time grows with samples per maneuver (N, 2N, 4N, 8N; the last within 10% of 8 times the
@@ -42,6 +45,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+from ebm import fastfilter  # noqa: E402
 from ebm.ekf import ekf  # noqa: E402
 from ebm.estimation import estimate, estimation_problem  # noqa: E402
 from ebm.flighttest import simulate_campaign  # noqa: E402
@@ -72,6 +76,7 @@ def best_of(fn, repeats: int) -> tuple[float, object]:
 
 
 def filter_and_smooth(problem):
+    """The reference filter and smoother."""
     fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
     return fr, mbf_smoother(fr, problem.model.normalize)
 
@@ -80,13 +85,25 @@ def one_maneuver(repeats: int, baseline_repeats: int) -> dict:
     """(a) and (b)."""
     m, aircraft = benchmark_maneuver()
     problem = estimation_problem(m, aircraft)
+    t0 = time.perf_counter()
+    reason = fastfilter.unsupported_reason(problem)  # compiles (or loads) the model functions
+    fastfilter.filter_and_smooth(problem)  # and the filter and smoother: the JIT warm-up
+    t_compile = time.perf_counter() - t0
+    if reason is not None:
+        raise RuntimeError(f"the compiled filter does not support the benchmark maneuver: {reason}")
     t_ebm, (fr, sm) = best_of(lambda: filter_and_smooth(problem), repeats)
+    t_fast, (ffr, fsm) = best_of(lambda: fastfilter.filter_and_smooth(problem), 10 * repeats)
     t_est, _ = best_of(lambda: estimate(m, aircraft), repeats)
     t_base, base = best_of(lambda: filterpy_smooth(problem), baseline_repeats)
     return {
         "maneuver": m.name, "samples": int(m.n), "states": int(problem.x0.size), "channels": len(problem.channels),
-        "seconds_ekf_mbf": t_ebm, "seconds_estimate": t_est, "seconds_filterpy": t_base,
+        "seconds_ekf_mbf": t_ebm, "seconds_compiled": t_fast, "seconds_compile": t_compile,
+        "seconds_estimate": t_est, "seconds_filterpy": t_base,
         "speedup_vs_filterpy": t_base / t_ebm,
+        "compiled_speedup_vs_reference": t_ebm / t_fast, "compiled_speedup_vs_filterpy": t_base / t_fast,
+        "compiled_bytes_per_sample": fastfilter.stored_bytes_per_sample(problem.x0.size, len(problem.channels)),
+        "compiled_smoothed_difference_sigma": max_sigma_difference(fsm.x, sm.x, sm.sigma),
+        "compiled_sigma_difference_relative": float(np.max(np.abs(fsm.sigma - sm.sigma) / sm.sigma)),
         "filterpy_filtered_difference_sigma": max_sigma_difference(fr.x_post, base.x_filter, sm.sigma),
         "filterpy_smoothed_difference_sigma": max_sigma_difference(sm.x, base.x, sm.sigma),
     }
@@ -114,17 +131,21 @@ def campaign(n_maneuvers: int = 15) -> dict:
 
 
 def growth_with_samples(multiples=(1, 2, 4, 8), repeats: int = 1) -> dict:
-    """(d), samples: the same maneuver flown longer; (e) its peak memory at each length."""
+    """(d), samples: the same maneuver flown longer, compiled (what ``estimate`` runs) and reference;
+    (e) the peak memory of ``estimate`` at each length."""
     rows = []
     for k in multiples:
         m, aircraft = benchmark_maneuver(total_seconds=25.0 * k)
         problem = estimation_problem(m, aircraft)
-        seconds, _ = best_of(lambda: filter_and_smooth(problem), repeats)
+        seconds, _ = best_of(lambda: fastfilter.filter_and_smooth(problem), 5 * repeats)
+        seconds_reference, _ = best_of(lambda: filter_and_smooth(problem), repeats)
         tracemalloc.start()
         estimate(m, aircraft)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         rows.append({"multiple": k, "samples": int(m.n), "seconds": seconds, "us_per_sample": 1e6 * seconds / m.n,
+                     "seconds_reference": seconds_reference,
+                     "us_per_sample_reference": 1e6 * seconds_reference / m.n,
                      "peak_bytes": int(peak), "peak_bytes_per_sample": peak / m.n})
     first, last = rows[0], rows[-1]
     linearity = last["seconds"] / (first["seconds"] * last["samples"] / first["samples"])
@@ -149,7 +170,10 @@ def machine() -> dict:
                 break
     except OSError:
         pass
+    import numba
+
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__,
             "platform": platform.platform(), "load_average_at_start": os.getloadavg(),
             "threads": "1 (OMP/OpenBLAS/MKL)"}
 
@@ -161,10 +185,17 @@ def table(results: dict) -> str:
         f"load {results['machine']['load_average_at_start'][0]:.2f} at start; {results['when']}",
         "",
         f"(a) EKF + MBF, {a['maneuver']}: {a['samples']} samples, {a['states']} states, {a['channels']} channels",
-        f"    ebm ekf + mbf_smoother          {1e3 * a['seconds_ekf_mbf']:9.1f} ms   (target < 20 ms)",
+        f"    reference ekf + mbf_smoother    {1e3 * a['seconds_ekf_mbf']:9.1f} ms",
+        f"    compiled (ebm.fastfilter)       {1e3 * a['seconds_compiled']:9.2f} ms   (target < 20 ms)   "
+        f"{a['compiled_speedup_vs_reference']:.1f}x the reference",
+        f"      JIT warm-up (compile or cache load, excluded above) {a['seconds_compile']:.2f} s; "
+        f"{a['compiled_bytes_per_sample']} bytes stored per sample",
+        f"      vs reference: smoothed x {a['compiled_smoothed_difference_sigma']:.1e} sigma, "
+        f"sigma {a['compiled_sigma_difference_relative']:.1e} relative at most",
         f"    ebm estimate (all of it)        {1e3 * a['seconds_estimate']:9.1f} ms",
         f"(b) filterpy EKF + RTS baseline     {1e3 * a['seconds_filterpy']:9.1f} ms   "
-        f"ebm {a['speedup_vs_filterpy']:.1f}x faster (target >= 20x)",
+        f"reference {a['speedup_vs_filterpy']:.1f}x faster, compiled {a['compiled_speedup_vs_filterpy']:.1f}x "
+        f"(target >= 20x)",
         f"    baseline vs ebm: filtered {a['filterpy_filtered_difference_sigma']:.1e} sigma, "
         f"smoothed {a['filterpy_smoothed_difference_sigma']:.2g} sigma at most",
     ]
@@ -175,11 +206,12 @@ def table(results: dict) -> str:
                      f"(target < 3 s): {stages}")
     g = results.get("samples")
     if g:
-        lines.append("(d) samples   seconds   us/sample   (e) peak MiB   bytes/sample")
+        lines.append("(d) samples   compiled s  us/sample   reference s  us/sample   (e) peak MiB   bytes/sample")
         for r in g["rows"]:
-            lines.append(f"    {r['samples']:7d} {r['seconds']:9.3f} {r['us_per_sample']:11.1f} "
+            lines.append(f"    {r['samples']:7d} {r['seconds']:11.4f} {r['us_per_sample']:10.1f} "
+                         f"{r['seconds_reference']:13.3f} {r['us_per_sample_reference']:10.1f} "
                          f"{r['peak_bytes'] / 2**20:14.1f} {r['peak_bytes_per_sample']:14.0f}")
-        lines.append(f"    8N / (8 x N) = {g['linearity']:.3f} (target within 10% of 1)")
+        lines.append(f"    compiled: 8N / (8 x N) = {g['linearity']:.3f} (target within 10% of 1)")
     n = results.get("maneuvers")
     if n:
         lines.append("(d) maneuvers   seconds   per maneuver")
@@ -193,12 +225,14 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("--quick", action="store_true", help="fewer repeats, no campaign-size growth (a smoke run)")
     p.add_argument("--json", type=Path, help="write the results here as JSON")
+    p.add_argument("--maneuver-only", action="store_true", help="only (a) and (b)")
     args = p.parse_args(argv)
     results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "machine": machine()}
     results["one_maneuver"] = one_maneuver(repeats=2 if args.quick else 5, baseline_repeats=1 if args.quick else 3)
-    results["campaign"] = campaign()
-    results["samples"] = growth_with_samples((1, 2) if args.quick else (1, 2, 4, 8))
-    if not args.quick:
+    if not args.maneuver_only:
+        results["campaign"] = campaign()
+        results["samples"] = growth_with_samples((1, 2) if args.quick else (1, 2, 4, 8))
+    if not (args.quick or args.maneuver_only):
         results["maneuvers"] = growth_with_maneuvers()
     print(table(results))
     if args.json:

@@ -54,8 +54,9 @@ smoother has run.  The backward pass then needs no n x n x n product: with ``G =
 (Eq. 32, exact over the interval as in :mod:`ebm.smoother`) by the blocks above.  The results
 kept are the filtered and smoothed states and variances (diagonals only), the innovations, the
 diagonal of D over all channels, log det D over the used channels (for the innovation likelihood
-of :func:`ebm.hypotheses.filter_nll`), the used mask and the NIS: 1166 bytes and n + 14 booleans
-per sample more.  A 1-hour 50 Hz log (180,000 samples) thus holds about 3.1 GB while it runs.
+of :func:`ebm.hypotheses.filter_nll`), the NIS and the used mask: 144 doubles and 14 booleans,
+1166 bytes per sample more, 17,406 bytes in all.  A 1-hour 50 Hz log (180,000 samples) thus holds
+about 3.1 GB while it runs and keeps 0.21 GB.
 
 Supported: the layout of :mod:`ebm.states` without ``extra`` states, any number of vanes, the
 channels of :mod:`ebm.measurements` (the attitude reference with its wrapped phi and psi
