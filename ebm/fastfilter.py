@@ -649,7 +649,8 @@ def _rk4_step(x, P, h, km, q, ws):
 
 
 class _Update(NamedTuple):
-    """Work arrays of the measurement update (allocated once per run), m channels, n states."""
+    """Work arrays of the measurement update (allocated once per run), m channels, n states; the
+    ``flat_*`` buffers hold (mu, mu) and (mu, n) matrices over the mu channels used at a sample."""
 
     y: np.ndarray  # (m,) h(x)
     H: np.ndarray  # (m, n) dense H
@@ -657,19 +658,27 @@ class _Update(NamedTuple):
     D: np.ndarray  # (m, m) over all channels
     idx: np.ndarray  # (m,) the used channels
     dz: np.ndarray  # (m,)
-    Lc: np.ndarray  # (m, m) Cholesky factor of D over the used channels
-    Du: np.ndarray  # (m, m) D over the used channels
     e: np.ndarray  # (m,)
-    XJ: np.ndarray  # (2 m, n): K^T and E^T stacked
-    YJ: np.ndarray  # (2 m, n): E^T and K^T stacked
+    g: np.ndarray  # (m,)
+    flat_Du: np.ndarray  # D over the used channels
+    flat_Lc: np.ndarray  # its Cholesky factor
+    flat_Li: np.ndarray  # and the factor's inverse
+    flat_Di: np.ndarray  # D_u^-1
+    flat_Uu: np.ndarray  # (P H_u^T)^T
+    flat_Wu: np.ndarray
+    flat_Ku: np.ndarray  # K^T
+    flat_Eu: np.ndarray  # R K^T
+    A: np.ndarray  # (n, n) (I - K H)^T
     T: np.ndarray  # (n, n)
+    T2: np.ndarray  # (n, n)
 
 
 @njit(**_JIT)
 def _new_update(n, m):
     return _Update(np.empty(m), np.empty((m, n)), np.empty((m, n)), np.empty((m, m)), np.empty(m, np.int64),
-                   np.empty(m), np.empty((m, m)), np.empty((m, m)), np.empty(m), np.empty((2 * m, n)),
-                   np.empty((2 * m, n)), np.empty((n, n)))
+                   np.empty(m), np.empty(m), np.empty(m), np.empty(m * m), np.empty(m * m), np.empty(m * m),
+                   np.empty(m * m), np.empty(m * n), np.empty(m * n), np.empty(m * n), np.empty(m * n),
+                   np.empty((n, n)), np.empty((n, n)), np.empty((n, n)))
 
 
 @njit(**_JIT)
@@ -680,7 +689,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
     positive definite."""
     innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec = out
     n, m, W = x.size, zk.size, km.hcol.shape[1]
-    y, H, UT, D, idx, dz, Lc, Du, e = wu.y, wu.H, wu.UT, wu.D, wu.idx, wu.dz, wu.Lc, wu.Du, wu.e
+    y, H, UT, D, idx, dz, e, g = wu.y, wu.H, wu.UT, wu.D, wu.idx, wu.dz, wu.e, wu.g
     _measure(x, km, y, H)
     # U^T = H P along each row's column pattern; D = H P H^T + R over all channels (Eq. 29)
     UT[:, :] = 0.0
@@ -710,6 +719,14 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
             used[k, i] = True
     if mu == 0:
         return True  # a pure prediction
+    Du = wu.flat_Du[:mu * mu].reshape((mu, mu))
+    Lc = wu.flat_Lc[:mu * mu].reshape((mu, mu))
+    Li = wu.flat_Li[:mu * mu].reshape((mu, mu))
+    Di = wu.flat_Di[:mu * mu].reshape((mu, mu))
+    Uu = wu.flat_Uu[:mu * n].reshape((mu, n))
+    Wu = wu.flat_Wu[:mu * n].reshape((mu, n))
+    Ku = wu.flat_Ku[:mu * n].reshape((mu, n))
+    Eu = wu.flat_Eu[:mu * n].reshape((mu, n))
     for a in range(mu):
         i = idx[a]
         d = zk[i] - y[i]
@@ -718,7 +735,8 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
         dz[a] = d
         for b in range(mu):
             Du[a, b] = D[i, idx[b]]
-    # Cholesky D_u = Lc Lc^T
+        Uu[a, :] = UT[i]
+    # Cholesky D_u = Lc Lc^T, and Li = Lc^-1 (lower triangular, column by column)
     for a in range(mu):
         for b in range(a + 1):
             s = Du[a, b]
@@ -730,86 +748,81 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
                 Lc[a, a] = math.sqrt(s)
             else:
                 Lc[a, b] = s / Lc[b, b]
-    # Eq. (23): K^T = D_u^-1 (P H_u^T)^T, forward and back substitution on the rows (XJ[:mu])
-    Ku = wu.XJ[:mu]
-    for a in range(mu):
-        Ku[a, :] = UT[idx[a]]
-        for c in range(a):
-            lv = Lc[a, c]
-            for b in range(n):
-                Ku[a, b] -= lv * Ku[c, b]
-        inv = 1.0 / Lc[a, a]
-        for b in range(n):
-            Ku[a, b] *= inv
-    for a in range(mu - 1, -1, -1):
-        for c in range(a + 1, mu):
-            lv = Lc[c, a]
-            for b in range(n):
-                Ku[a, b] -= lv * Ku[c, b]
-        inv = 1.0 / Lc[a, a]
-        for b in range(n):
-            Ku[a, b] *= inv
-    # the whitened innovation Lc^-1 dz: NIS and log det D_u
+                Lc[b, a] = 0.0
+    Li[:, :] = 0.0
+    for c in range(mu):
+        Li[c, c] = 1.0 / Lc[c, c]
+        for a in range(c + 1, mu):
+            s = 0.0
+            for b in range(c, a):
+                s -= Lc[a, b] * Li[b, c]
+            Li[a, c] = s / Lc[a, a]
+    # Eq. (23): K^T = D_u^-1 (P H_u^T)^T = Lc^-T (Lc^-1 (P H_u^T)^T)
+    np.dot(Li, Uu, Wu)
+    np.dot(Li.T, Wu, Ku)
+    # the whitened innovation e = Lc^-1 dz: NIS and log det D_u
     ld = 0.0
-    for a in range(mu):
-        s = dz[a]
-        for c in range(a):
-            s -= Lc[a, c] * e[c]
-        e[a] = s / Lc[a, a]
-        ld += 2.0 * math.log(Lc[a, a])
     nk = 0.0
     for a in range(mu):
-        nk += e[a] * e[a]
+        s = 0.0
+        for c in range(a + 1):
+            s += Li[a, c] * dz[c]
+        e[a] = s
+        nk += s * s
+        ld += 2.0 * math.log(Lc[a, a])
     nis[k] = nk
     logdet[k] = ld
     for a in range(mu):  # Eq. (25)
         for b in range(n):
             x[b] += Ku[a, b] * dz[a]
-    # Joseph form of Eq. (26): P + K E^T + E K^T with E^T = D_u K^T / 2 - (P H_u^T)^T
-    Eu = wu.YJ[:mu]
-    np.dot(Du[:mu, :mu].copy(), Ku, Eu)
+    # Joseph form of Eq. (26): (I - K H) P (I - K H)^T + K R K^T, symmetrised; A = (I - K H)^T = I - H^T K^T
+    # differs from the identity only in the rows of H's columns
+    A, T, T2 = wu.A, wu.T, wu.T2
+    _set_identity(A)
     for a in range(mu):
+        i = idx[a]
+        for c in range(W):
+            col = km.hcol[i, c]
+            if col >= 0:
+                hv = H[i, col]
+                if hv != 0.0:
+                    for b in range(n):
+                        A[col, b] -= hv * Ku[a, b]
+        r = rdiag[i]
         for b in range(n):
-            Eu[a, b] = 0.5 * Eu[a, b] - UT[idx[a], b]
-    wu.XJ[mu:2 * mu] = Eu
-    wu.YJ[mu:2 * mu] = Ku
-    np.dot(wu.XJ[:2 * mu].T, wu.YJ[:2 * mu], wu.T)
+            Eu[a, b] = r * Ku[a, b]  # R K^T
+    np.dot(P, A, T)
+    np.dot(A.T, T, T2)
+    np.dot(Ku.T, Eu, T)  # K R K^T
     for i in range(n):
-        for j in range(n):
-            P[i, j] += wu.T[i, j]
-    _symmetrize(P)
+        for j in range(i + 1):
+            v = 0.5 * ((T2[i, j] + T[i, j]) + (T2[j, i] + T[j, i]))
+            P[i, j] = v
+            P[j, i] = v
     _normalize_quaternion(x)  # Eq. (22)
-    # what the smoother needs: K^T, H on its pattern, D_u^-1 and H^T D_u^-1 dz
+    # what the smoother needs: K^T, H on its pattern, D_u^-1 = Li^T Li and H^T D_u^-1 dz = H^T Li^T e
+    for c in range(mu):  # D_u^-1 column by column: Lc^T (Di e_c) = Li e_c by back substitution
+        for a in range(mu - 1, -1, -1):
+            s = Li[a, c]
+            for b in range(a + 1, mu):
+                s -= Lc[b, a] * Di[b, c]
+            Di[a, c] = s / Lc[a, a]
+    for a in range(mu):
+        s = 0.0
+        for c in range(a, mu):
+            s += Li[c, a] * e[c]
+        g[a] = s
     for a in range(mu):
         i = idx[a]
         innov[k, i] = dz[a]
         KT[k, i] = Ku[a]
+        for c in range(mu):
+            Dinv[k, i, idx[c]] = Di[a, c]
         for c in range(W):
             col = km.hcol[i, c]
             if col >= 0:
                 Hc[k, i, c] = H[i, col]
-    for c in range(mu):  # D_u^-1 = Lc^-T Lc^-1, column by column
-        for a in range(c):  # Lc g = e_c: g is zero above c
-            e[a] = 0.0
-        for a in range(c, mu):
-            s = 1.0 if a == c else 0.0
-            for b in range(c, a):
-                s -= Lc[a, b] * e[b]
-            e[a] = s / Lc[a, a]
-        for a in range(mu - 1, -1, -1):  # Lc^T column = g
-            s = e[a]
-            for b in range(a + 1, mu):
-                s -= Lc[b, a] * Dinv[k, idx[b], idx[c]]
-            Dinv[k, idx[a], idx[c]] = s / Lc[a, a]
-    for a in range(mu):
-        s = 0.0
-        for c in range(mu):
-            s += Dinv[k, idx[a], idx[c]] * dz[c]
-        i = idx[a]
-        for c in range(W):
-            col = km.hcol[i, c]
-            if col >= 0:
-                cvec[k, col] += H[i, col] * s
+                cvec[k, col] += H[i, col] * g[a]
     return True
 
 
@@ -939,11 +952,8 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     Lam = np.zeros((n, n))
     T = np.empty((n, n))
     Wk = np.empty((n, n))
-    YT = np.empty((n, n))
-    GT = np.empty((m, n))
+    A = np.empty((n, n))
     Z = np.empty((m, n))
-    X = np.empty((m, m))
-    a_m = np.empty(m)
     tmp = np.empty(n)
     for k in range(N - 1, -1, -1):
         _unpack_lower(Ppost[k], P)
@@ -967,26 +977,8 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                 idx[mu] = i
                 mu += 1
         if mu > 0:
-            KTk = KT[k]  # zero rows for the channels not used
-            # Eq. (33): lambda(-) = lambda(+) - H^T (K^T lambda(+)) - H^T D^-1 dz
-            for a in range(mu):
-                s = 0.0
-                for b in range(n):
-                    s += KTk[idx[a], b] * lam[b]
-                a_m[a] = s
-            for a in range(mu):
-                i = idx[a]
-                for c in range(W):
-                    col = km.hcol[i, c]
-                    if col >= 0:
-                        lam[col] -= Hc[k, i, c] * a_m[a]
-            for b in range(n):
-                lam[b] -= cvec[k, b]
-            # Eq. (34): Lambda(-) = Lambda - G H - (G H)^T + H^T (K^T G + D^-1) H with G = Lambda K
-            np.dot(KTk, Lam, GT)  # G^T (Lambda symmetric)
-            np.dot(KTk, GT.T, X)  # K^T G
-            YT[:, :] = 0.0  # (G H)^T, rows on H's columns
-            Z[:, :] = 0.0  # (K^T G + D^-1) H
+            # A = (I - K H)^T = I - H^T K^T, the identity but in the rows of H's columns
+            _set_identity(A)
             for a in range(mu):
                 i = idx[a]
                 for c in range(W):
@@ -995,11 +987,28 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                         hv = Hc[k, i, c]
                         if hv != 0.0:
                             for b in range(n):
-                                YT[col, b] += hv * GT[i, b]
-                            for a2 in range(mu):
-                                i2 = idx[a2]
-                                Z[i2, col] += (X[i2, i] + Dinv[k, i2, i]) * hv
-            for a in range(mu):  # + H^T Z
+                                A[col, b] -= hv * KT[k, i, b]
+            # Eq. (33): lambda(-) = (I - K H)^T lambda(+) - H^T D^-1 dz
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += A[i, j] * lam[j]
+                tmp[i] = s - cvec[k, i]
+            lam[:] = tmp
+            # Eq. (34): Lambda(-) = (I - K H)^T Lambda(+) (I - K H) + H^T D^-1 H
+            np.dot(A, Lam, T)
+            np.dot(T, A.T, Lam)
+            Z[:, :] = 0.0  # D^-1 H over the used channels, on H's columns
+            for a in range(mu):
+                i = idx[a]
+                for c in range(W):
+                    col = km.hcol[i, c]
+                    if col >= 0:
+                        hv = Hc[k, i, c]
+                        for a2 in range(mu):
+                            i2 = idx[a2]
+                            Z[i2, col] += Dinv[k, i2, i] * hv
+            for a in range(mu):  # + H^T (D^-1 H)
                 i = idx[a]
                 for c in range(W):
                     col = km.hcol[i, c]
@@ -1008,11 +1017,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                         if hv != 0.0:
                             for b in range(n):
                                 Lam[col, b] += hv * Z[i, b]
-            for i in range(n):  # - G H - (G H)^T, symmetrised
-                for j in range(i + 1):
-                    s = 0.5 * (Lam[i, j] + Lam[j, i]) - (YT[i, j] + YT[j, i])
-                    Lam[i, j] = s
-                    Lam[j, i] = s
+            _symmetrize(Lam)
         if k > 0:
             # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
             PK, SG = PhK[k], PhS[k]
