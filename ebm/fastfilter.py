@@ -648,6 +648,104 @@ def _rk4_step(x, P, h, km, q, ws):
     _symmetrize(P)
 
 
+class _Sandwich(NamedTuple):
+    """Work arrays for ``C M C^T`` with ``C = I - K H`` (or its transpose), which differs from the
+    identity only in the columns (rows) of the states that H measures: r of them, ``rlist[:r]``."""
+
+    rpos: np.ndarray  # (n,) position of a state in rlist, -1 if H does not measure it
+    rlist: np.ndarray  # (n,)
+    flat_AR: np.ndarray  # A_R (r, n): those rows of A = (I - K H)^T
+    flat_MR: np.ndarray  # (r, n) and (n, r) scratch
+    flat_TR: np.ndarray
+    T: np.ndarray  # (n, n)
+
+
+@njit(**_JIT)
+def _new_sandwich(n):
+    return _Sandwich(np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n * n), np.empty(n * n),
+                     np.empty(n * n), np.empty((n, n)))
+
+
+@njit(**_JIT)
+def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
+    """The rows of ``A = (I - K H)^T = I - H^T K^T`` that differ from the identity's, from K^T (m, n) and
+    H on its pattern (m, 8) over the mu used channels ``idx``; returns their count r (A_R in sw)."""
+    n, W = KTk.shape[1], hcol.shape[1]
+    sw.rpos[:] = -1
+    for a in range(mu):
+        for c in range(W):
+            col = hcol[idx[a], c]
+            if col >= 0:
+                sw.rpos[col] = 0
+    r = 0
+    for j in range(n):
+        if sw.rpos[j] == 0:
+            sw.rpos[j] = r
+            sw.rlist[r] = j
+            r += 1
+    AR = sw.flat_AR[:r * n].reshape((r, n))
+    AR[:, :] = 0.0
+    for j in range(r):
+        AR[j, sw.rlist[j]] = 1.0
+    for a in range(mu):
+        i = idx[a]
+        for c in range(W):
+            col = hcol[i, c]
+            if col >= 0:
+                hv = Hk[i, c]
+                if hv != 0.0:
+                    row = AR[sw.rpos[col]]
+                    for b in range(n):
+                        row[b] -= hv * KTk[i, b]
+    return r
+
+
+@njit(**_JIT)
+def _at_m_a(r, sw, M, out):
+    """``out = A^T M A = (I - K H) M (I - K H)^T`` with A the identity but in rows ``rlist[:r]`` (A_R):
+    the explicit product, without the multiplications by unit rows (``out`` may be M)."""
+    n = M.shape[0]
+    AR = sw.flat_AR[:r * n].reshape((r, n))
+    MR = sw.flat_MR[:r * n].reshape((r, n))
+    TR = sw.flat_TR[:r * n].reshape((n, r))
+    T = sw.T
+    for j in range(r):
+        MR[j, :] = M[sw.rlist[j]]
+    np.dot(AR.T, MR, T)  # A^T M
+    for i in range(n):
+        if sw.rpos[i] < 0:
+            for b in range(n):
+                T[i, b] += M[i, b]
+    for i in range(n):
+        for j in range(r):
+            TR[i, j] = T[i, sw.rlist[j]]
+    np.dot(TR, AR, out)  # (A^T M) A
+    for i in range(n):
+        for b in range(n):
+            if sw.rpos[b] < 0:
+                out[i, b] += T[i, b]
+
+
+@njit(**_JIT)
+def _a_m_at(r, sw, M, out):
+    """``out = A M A^T = (I - K H)^T M (I - K H)`` with A the identity but in rows ``rlist[:r]`` (A_R)
+    (``out`` may be M)."""
+    n = M.shape[0]
+    AR = sw.flat_AR[:r * n].reshape((r, n))
+    MR = sw.flat_MR[:r * n].reshape((r, n))
+    TR = sw.flat_TR[:r * n].reshape((n, r))
+    T = sw.T
+    np.dot(AR, M, MR)  # the rows R of A M; the others are M's
+    T[:, :] = M
+    for j in range(r):
+        T[sw.rlist[j]] = MR[j]
+    np.dot(T, AR.T, TR)  # the columns R of (A M) A^T; the others are (A M)'s
+    out[:, :] = T
+    for i in range(n):
+        for j in range(r):
+            out[i, sw.rlist[j]] = TR[i, j]
+
+
 class _Update(NamedTuple):
     """Work arrays of the measurement update (allocated once per run), m channels, n states; the
     ``flat_*`` buffers hold (mu, mu) and (mu, n) matrices over the mu channels used at a sample."""
@@ -668,9 +766,7 @@ class _Update(NamedTuple):
     flat_Wu: np.ndarray
     flat_Ku: np.ndarray  # K^T
     flat_Eu: np.ndarray  # R K^T
-    A: np.ndarray  # (n, n) (I - K H)^T
     T: np.ndarray  # (n, n)
-    T2: np.ndarray  # (n, n)
 
 
 @njit(**_JIT)
@@ -678,11 +774,11 @@ def _new_update(n, m):
     return _Update(np.empty(m), np.empty((m, n)), np.empty((m, n)), np.empty((m, m)), np.empty(m, np.int64),
                    np.empty(m), np.empty(m), np.empty(m), np.empty(m * m), np.empty(m * m), np.empty(m * m),
                    np.empty(m * m), np.empty(m * n), np.empty(m * n), np.empty(m * n), np.empty(m * n),
-                   np.empty((n, n)), np.empty((n, n)), np.empty((n, n)))
+                   np.empty((n, n)))
 
 
 @njit(**_JIT)
-def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
+def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     """The measurement update at sample k (Eqs. 23-26, 29): x, P in place, and into ``out`` the
     innovation, D's diagonal, used mask, NIS and log det D, and for the smoother K^T, H on its
     pattern, D^-1 and ``H^T D^-1 dz``.  Returns False where D over the used channels is not
@@ -775,32 +871,30 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
     for a in range(mu):  # Eq. (25)
         for b in range(n):
             x[b] += Ku[a, b] * dz[a]
-    # Joseph form of Eq. (26): (I - K H) P (I - K H)^T + K R K^T, symmetrised; A = (I - K H)^T = I - H^T K^T
-    # differs from the identity only in the rows of H's columns
-    A, T, T2 = wu.A, wu.T, wu.T2
-    _set_identity(A)
+    # what the smoother needs: K^T and H on its pattern
     for a in range(mu):
         i = idx[a]
+        innov[k, i] = dz[a]
+        KT[k, i] = Ku[a]
         for c in range(W):
             col = km.hcol[i, c]
             if col >= 0:
-                hv = H[i, col]
-                if hv != 0.0:
-                    for b in range(n):
-                        A[col, b] -= hv * Ku[a, b]
-        r = rdiag[i]
+                Hc[k, i, c] = H[i, col]
+        ri = rdiag[i]
         for b in range(n):
-            Eu[a, b] = r * Ku[a, b]  # R K^T
-    np.dot(P, A, T)
-    np.dot(A.T, T, T2)
+            Eu[a, b] = ri * Ku[a, b]  # R K^T
+    # Joseph form of Eq. (26): (I - K H) P (I - K H)^T + K R K^T, symmetrised
+    r = _ikh_rows(km.hcol, Hc[k], KT[k], idx, mu, sw)
+    _at_m_a(r, sw, P, P)
+    T = wu.T
     np.dot(Ku.T, Eu, T)  # K R K^T
     for i in range(n):
         for j in range(i + 1):
-            v = 0.5 * ((T2[i, j] + T[i, j]) + (T2[j, i] + T[j, i]))
+            v = 0.5 * ((P[i, j] + T[i, j]) + (P[j, i] + T[j, i]))
             P[i, j] = v
             P[j, i] = v
     _normalize_quaternion(x)  # Eq. (22)
-    # what the smoother needs: K^T, H on its pattern, D_u^-1 = Li^T Li and H^T D_u^-1 dz = H^T Li^T e
+    # and D_u^-1 and H^T D_u^-1 dz = H^T Lc^-T e
     for c in range(mu):  # D_u^-1 column by column: Lc^T (Di e_c) = Li e_c by back substitution
         for a in range(mu - 1, -1, -1):
             s = Li[a, c]
@@ -814,14 +908,11 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, out, k):
         g[a] = s
     for a in range(mu):
         i = idx[a]
-        innov[k, i] = dz[a]
-        KT[k, i] = Ku[a]
         for c in range(mu):
             Dinv[k, i, idx[c]] = Di[a, c]
         for c in range(W):
             col = km.hcol[i, c]
             if col >= 0:
-                Hc[k, i, c] = H[i, col]
                 cvec[k, col] += H[i, col] * g[a]
     return True
 
@@ -903,6 +994,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
         return 1, 0, result, stored
     ws = _new_step(n)
     wu = _new_update(n, m)
+    sw = _new_sandwich(n)
     x = x0.copy()
     P = P0.copy()
     for k in range(N):
@@ -928,7 +1020,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
             return 2, k, result, stored
         PhK[k] = ws.TK
         PhS[k] = ws.Tgg
-        if not _update(x, P, z[k], km, rdiag, wrapped, wu, update_out, k):
+        if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
         if not (_all_finite(x) and _all_finite(P)):
             return 4, k, result, stored
@@ -952,7 +1044,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     Lam = np.zeros((n, n))
     T = np.empty((n, n))
     Wk = np.empty((n, n))
-    A = np.empty((n, n))
+    sw = _new_sandwich(n)
     Z = np.empty((m, n))
     tmp = np.empty(n)
     for k in range(N - 1, -1, -1):
@@ -977,27 +1069,21 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                 idx[mu] = i
                 mu += 1
         if mu > 0:
-            # A = (I - K H)^T = I - H^T K^T, the identity but in the rows of H's columns
-            _set_identity(A)
-            for a in range(mu):
-                i = idx[a]
-                for c in range(W):
-                    col = km.hcol[i, c]
-                    if col >= 0:
-                        hv = Hc[k, i, c]
-                        if hv != 0.0:
-                            for b in range(n):
-                                A[col, b] -= hv * KT[k, i, b]
+            # A = (I - K H)^T = I - H^T K^T, the identity but in the rows of H's columns (A_R)
+            r = _ikh_rows(km.hcol, Hc[k], KT[k], idx, mu, sw)
+            AR = sw.flat_AR[:r * n].reshape((r, n))
             # Eq. (33): lambda(-) = (I - K H)^T lambda(+) - H^T D^-1 dz
             for i in range(n):
+                tmp[i] = lam[i]
+            for j in range(r):
                 s = 0.0
-                for j in range(n):
-                    s += A[i, j] * lam[j]
-                tmp[i] = s - cvec[k, i]
-            lam[:] = tmp
+                for b in range(n):
+                    s += AR[j, b] * lam[b]
+                tmp[sw.rlist[j]] = s
+            for i in range(n):
+                lam[i] = tmp[i] - cvec[k, i]
             # Eq. (34): Lambda(-) = (I - K H)^T Lambda(+) (I - K H) + H^T D^-1 H
-            np.dot(A, Lam, T)
-            np.dot(T, A.T, Lam)
+            _a_m_at(r, sw, Lam, Lam)
             Z[:, :] = 0.0  # D^-1 H over the used channels, on H's columns
             for a in range(mu):
                 i = idx[a]
