@@ -24,17 +24,22 @@ and every product of such matrices keeps the form, so the transition matrix of a
     Phi = | 0  S_G 0 |      S_G (18 x 18): block diagonal, one 3 x 3 block per quantity, state independent
           | 0  0   I |      calibrations: identity
 
-The kernel computes only A, B and S_G (zero blocks are never multiplied), the covariance
-propagation ``P <- Phi P Phi^T + Q_d`` (Eq. 20 in its exact form, as :mod:`ebm.ekf`) as two
-block left-multiplications, and ``Q_d`` (Simpson, as the reference) from the diagonal Q as rank-one
-terms on the few states with process noise (kinematic and ``*_ddot``; the calibrations, random
-constants, have none unless tuned so, and then a diagonal term).  H (Eq. 24) has at most eight
-non-zeros per channel (:data:`_H_WIDTH`): products with it run over a fixed per-channel column
-pattern.  The update (Eqs. 23, 25, Joseph form of 26) works on ``U = P H^T`` and the Cholesky
-factor of D; the Joseph form is written out as
-``(I - K H) P (I - K H)^T + K R K^T = P + K E^T + E K^T`` with ``E = K D / 2 - P H^T``
-(algebraically identical, with D = H P H^T + R as computed), a rank-2m update of the lower
-triangle.
+The kernel computes only A, B and S_G (zero blocks are never multiplied; A and B are kept side by
+side as the 11 x 29 "K rows" of Phi, S_G as its six 3 x 3 blocks), the covariance propagation
+``P <- Phi P Phi^T + Q_d`` (Eq. 20 in its exact form, as :mod:`ebm.ekf`) as two block
+left-multiplications, and ``Q_d`` (Simpson, as the reference) from the diagonal Q as rank-one terms
+on the few states with process noise (kinematic and ``*_ddot``; the calibrations, random constants,
+have none unless tuned so, and then a diagonal term).  H (Eq. 24) has at most eight non-zeros per
+channel (:data:`_H_WIDTH`): products with it run over a fixed per-channel column pattern.
+
+The update (Eqs. 23, 25, 26) takes ``U = P H^T`` along that pattern and the Cholesky factor of D:
+``K^T = Lc^-T (Lc^-1 U^T)``.  The Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` and the adjoint
+update ``(I - K H)^T Lambda (I - K H)`` (Eq. 34) multiply by the explicit ``I - K H`` as the reference
+does (written out as ``P - K U^T - ...`` they cancel where an update shrinks a variance by orders of
+magnitude, after a data gap, and drift from the reference by 1e-10 there), but only by its rows
+that differ from the identity's: those of the states H measures (22 of 38 with the paper's
+sensors), so each sandwich costs 2 r n^2, not 2 n^3.  The dense products go to BLAS (numba's
+``np.dot``); everything else is written out in loops.
 
 Stored per sample
 -----------------
@@ -48,15 +53,15 @@ the default 38-state model with its 14 channels in parentheses):
 * D_k^-1 over the used channels (m x m = 196), and ``c_k = H_k^T D_k^-1 dz_k`` (n = 38).
 
 That is 2030 doubles, 16,240 bytes per sample (:func:`stored_bytes_per_sample`), freed when the
-smoother has run.  The backward pass then needs no n x n x n product: with ``G = Lambda K``,
-``(I - K H)^T Lambda (I - K H) + H^T D^-1 H = Lambda - G H - (G H)^T + H^T (K^T G + D^-1) H``
-(Eq. 34), ``(I - K H)^T lambda = lambda - H^T (K^T lambda)`` (Eq. 33), and ``Phi^T Lambda Phi``
-(Eq. 32, exact over the interval as in :mod:`ebm.smoother`) by the blocks above.  The results
-kept are the filtered and smoothed states and variances (diagonals only), the innovations, the
-diagonal of D over all channels, log det D over the used channels (for the innovation likelihood
-of :func:`ebm.hypotheses.filter_nll`), the NIS and the used mask: 144 doubles and 14 booleans,
-1166 bytes per sample more, 17,406 bytes in all.  A 1-hour 50 Hz log (180,000 samples) thus holds
-about 3.1 GB while it runs and keeps 0.21 GB.
+smoother has run (the reference's FilterResult holds P(-), P(+), Phi, K, H, D and H^T D^-1 H:
+7,165 doubles, 57 kB per sample).  Backwards, Eq. (33) is ``(I - K H)^T lambda - c_k``, Eq. (34) the sandwich above
+plus ``H^T D^-1 H`` along H's pattern, and ``Phi^T lambda``, ``Phi^T Lambda Phi`` (Eqs. 31-32, exact
+over the interval as in :mod:`ebm.smoother`) go by the blocks of Phi.  The results kept are the
+filtered and smoothed states and variances (diagonals only), the innovations, the diagonal of D
+over all channels, log det D over the used channels (for the innovation likelihood of
+:func:`ebm.hypotheses.filter_nll`), the NIS and the used mask: 144 doubles and 14 booleans, 1166
+bytes per sample more, 17,406 bytes in all.  A 1-hour 50 Hz log (180,000 samples) thus holds about
+3.1 GB while it runs and keeps 0.21 GB; the time per sample does not depend on the length.
 
 Supported: the layout of :mod:`ebm.states` without ``extra`` states, any number of vanes, the
 channels of :mod:`ebm.measurements` (the attitude reference with its wrapped phi and psi
@@ -92,6 +97,15 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 #: (rounding differences far below the 1e-9 the kernel is held to), never the no-NaN/no-inf flags
 #: (the filter checks for non-finite numbers)
 _JIT = dict(cache=True, fastmath={"contract", "reassoc"})
+
+
+def _jit(fn):
+    """``numba.njit`` with the options of ``_JIT``; without the disk cache where numba finds no writable
+    place for it (it then compiles once per process)."""
+    try:
+        return njit(**_JIT)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return njit(**{**_JIT, "cache": False})(fn)
 
 __all__ = ["unsupported_reason", "filter_and_smooth", "kernel_model", "evaluate_model", "stored_bytes_per_sample",
            "HAVE_NUMBA"]
@@ -150,7 +164,7 @@ class KernelModel(NamedTuple):
 # the model: f, F_KK, h, H for one state (Eqs. 2-18, 21, 24)
 
 
-@njit(**_JIT)
+@_jit
 def _f(x, km, out):
     """``out = f(x)``: Eq. (2) kinetics, (3) quaternion kinematics, (5) altitude, (6b) Gauss-Markov
     shifts, (7) zero for the calibrations."""
@@ -184,7 +198,7 @@ def _f(x, km, out):
             out[o + i] = s
 
 
-@njit(**_JIT)
+@_jit
 def _jacobian_kk(x, km, F):
     """``F = F_KK(x)``, the state-dependent block of Eq. (21) (dynamics._jacobian_one)."""
     C1, C2, C5, C6, C8, C9, g = km.cst[0], km.cst[1], km.cst[3], km.cst[4], km.cst[5], km.cst[6], km.cst[8]
@@ -225,7 +239,7 @@ def _jacobian_kk(x, km, F):
     F[_IZPOS, _IW] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
 
 
-@njit(**_JIT)
+@_jit
 def _rate_cross_jacobian(rx, ry, rz, M):
     """``M = d(omega x r)/d(omega) = -[r]x`` (Eq. 13)."""
     M[0, 0], M[0, 1], M[0, 2] = 0.0, rz, -ry
@@ -233,7 +247,7 @@ def _rate_cross_jacobian(rx, ry, rz, M):
     M[2, 0], M[2, 1], M[2, 2] = ry, -rx, 0.0
 
 
-@njit(**_JIT)
+@_jit
 def _measure(x, km, y, H):
     """``y = h(x)`` (Eqs. 8-18 and the attitude reference) and ``H = dh/dx`` (Eq. 24), dense (m, n)."""
     C1, C2, C4, C5, C6, C8, C9, C11 = (km.cst[0], km.cst[1], km.cst[2], km.cst[3], km.cst[4], km.cst[5],
@@ -357,7 +371,7 @@ def _measure(x, km, y, H):
 # small dense helpers (contiguous 2-D arrays; zero entries of the left factor are skipped)
 
 
-@njit(**_JIT)
+@_jit
 def _mm_add(C, A, B, alpha):
     """``C += alpha A B``."""
     for i in range(A.shape[0]):
@@ -369,7 +383,7 @@ def _mm_add(C, A, B, alpha):
                     C[i, j] += a * B[k, j]
 
 
-@njit(**_JIT)
+@_jit
 def _mtm_add(C, A, B, alpha):
     """``C += alpha A^T B``."""
     for k in range(A.shape[0]):
@@ -381,21 +395,21 @@ def _mtm_add(C, A, B, alpha):
                     C[i, j] += a * B[k, j]
 
 
-@njit(**_JIT)
+@_jit
 def _set_identity(A):
     A[:, :] = 0.0
     for i in range(min(A.shape[0], A.shape[1])):
         A[i, i] = 1.0
 
 
-@njit(**_JIT)
+@_jit
 def _transpose(A, out):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
             out[j, i] = A[i, j]
 
 
-@njit(**_JIT)
+@_jit
 def _symmetrize(P):
     """``P <- (P + P^T) / 2``."""
     n = P.shape[0]
@@ -406,7 +420,7 @@ def _symmetrize(P):
             P[j, i] = s
 
 
-@njit(**_JIT)
+@_jit
 def _all_finite(a):
     """Whether every entry of ``a`` is finite: ``v * 0`` is NaN exactly for a NaN or infinite ``v``."""
     s = 0.0
@@ -420,7 +434,7 @@ def _all_finite(a):
 # array and the G block X_GG (18, 18); the G rows' K columns are zero
 
 
-@njit(**_JIT)
+@_jit
 def _gm_product(A, B, C):
     """``C = A B`` for block-diagonal Gauss-Markov matrices, shape (6, 3, 3) (C must not alias)."""
     for b in range(_NGM):
@@ -432,7 +446,7 @@ def _gm_product(A, B, C):
                 C[b, i, j] = s
 
 
-@njit(**_JIT)
+@_jit
 def _kg_times_gm_add(C, A, B):
     """``C += A B`` for A (11, 18) and a block-diagonal B (6, 3, 3) (C, A may be column slices)."""
     for b in range(_NGM):
@@ -445,7 +459,7 @@ def _kg_times_gm_add(C, A, B):
                         C[i, o + j] += A[i, o + k] * v
 
 
-@njit(**_JIT)
+@_jit
 def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
     """``C = A B`` for block upper-triangular A, B (K rows (11, 29), block-diagonal G blocks):
     ``C_K = A_KK B_K + [0 | A_KG B_GG]``, ``C_GG = A_GG B_GG`` (``akk`` is scratch (11, 11);
@@ -456,7 +470,7 @@ def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
     _gm_product(Agg, Bgg, Cgg)
 
 
-@njit(**_JIT)
+@_jit
 def _phi_left(PK, SG, X, out):
     """``out = Phi X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
     S_G block diagonal (6, 3, 3)) and X (n, p)."""
@@ -475,7 +489,7 @@ def _phi_left(PK, SG, X, out):
     out[_C0:] = X[_C0:]
 
 
-@njit(**_JIT)
+@_jit
 def _phit_left(PK, SG, X, out):
     """``out = Phi^T X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
     S_G block diagonal (6, 3, 3)) and X (n, p)."""
@@ -492,7 +506,7 @@ def _phit_left(PK, SG, X, out):
     out[_C0:] = X[_C0:]
 
 
-@njit(**_JIT)
+@_jit
 def _add_phi_q_phit(P, PK, SG, q, w, v):
     """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
     is ``PK[:, l]`` on K, and for a Gauss-Markov state its column of S_G's block on that block's
@@ -547,7 +561,7 @@ class _Step(NamedTuple):
     Yt: np.ndarray  # (n, n)
 
 
-@njit(**_JIT)
+@_jit
 def _new_step(n):
     nd = _G1
     gm = (_NGM, _GMO, _GMO)
@@ -558,7 +572,7 @@ def _new_step(n):
                  np.empty(gm), np.empty((_NK, _NK)), np.empty(nd), np.empty((n, n)), np.empty((n, n)))
 
 
-@njit(**_JIT)
+@_jit
 def _set_gm_identity(A):
     for b in range(_NGM):
         for i in range(_GMO):
@@ -566,7 +580,7 @@ def _set_gm_identity(A):
                 A[b, i, j] = 1.0 if i == j else 0.0
 
 
-@njit(**_JIT)
+@_jit
 def _rk4_step(x, P, h, km, q, ws):
     """One RK4 step of length h (ekf._rk4_step and the covariance update of ekf._propagate):
     x by Eq. (19), Phi by RK4 of Phi_dot = F Phi with the stages' Jacobians (Eq. 21),
@@ -660,13 +674,13 @@ class _Sandwich(NamedTuple):
     T: np.ndarray  # (n, n)
 
 
-@njit(**_JIT)
+@_jit
 def _new_sandwich(n):
     return _Sandwich(np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n * n), np.empty(n * n),
                      np.empty(n * n), np.empty((n, n)))
 
 
-@njit(**_JIT)
+@_jit
 def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
     """The rows of ``A = (I - K H)^T = I - H^T K^T`` that differ from the identity's, from K^T (m, n) and
     H on its pattern (m, 8) over the mu used channels ``idx``; returns their count r (A_R in sw)."""
@@ -700,7 +714,7 @@ def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
     return r
 
 
-@njit(**_JIT)
+@_jit
 def _at_m_a(r, sw, M, out):
     """``out = A^T M A = (I - K H) M (I - K H)^T`` with A the identity but in rows ``rlist[:r]`` (A_R):
     the explicit product, without the multiplications by unit rows (``out`` may be M)."""
@@ -726,7 +740,7 @@ def _at_m_a(r, sw, M, out):
                 out[i, b] += T[i, b]
 
 
-@njit(**_JIT)
+@_jit
 def _a_m_at(r, sw, M, out):
     """``out = A M A^T = (I - K H)^T M (I - K H)`` with A the identity but in rows ``rlist[:r]`` (A_R)
     (``out`` may be M)."""
@@ -769,7 +783,7 @@ class _Update(NamedTuple):
     T: np.ndarray  # (n, n)
 
 
-@njit(**_JIT)
+@_jit
 def _new_update(n, m):
     return _Update(np.empty(m), np.empty((m, n)), np.empty((m, n)), np.empty((m, m)), np.empty(m, np.int64),
                    np.empty(m), np.empty(m), np.empty(m), np.empty(m * m), np.empty(m * m), np.empty(m * m),
@@ -777,7 +791,7 @@ def _new_update(n, m):
                    np.empty((n, n)))
 
 
-@njit(**_JIT)
+@_jit
 def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     """The measurement update at sample k (Eqs. 23-26, 29): x, P in place, and into ``out`` the
     innovation, D's diagonal, used mask, NIS and log det D, and for the smoother K^T, H on its
@@ -921,7 +935,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
 # the forward and backward passes
 
 
-@njit(**_JIT)
+@_jit
 def _normalize_quaternion(x):
     """Eq. (22)."""
     s = math.sqrt(x[_IQ0] ** 2 + x[_IQ1] ** 2 + x[_IQ2] ** 2 + x[_IQ3] ** 2)
@@ -929,7 +943,7 @@ def _normalize_quaternion(x):
         x[i] /= s
 
 
-@njit(**_JIT)
+@_jit
 def _pack_lower(P, out):
     k = 0
     for i in range(P.shape[0]):
@@ -938,7 +952,7 @@ def _pack_lower(P, out):
             k += 1
 
 
-@njit(**_JIT)
+@_jit
 def _unpack_lower(packed, P):
     k = 0
     for i in range(P.shape[0]):
@@ -948,7 +962,7 @@ def _unpack_lower(packed, P):
             k += 1
 
 
-@njit(**_JIT)
+@_jit
 def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     """Filter (Eqs. 19-26) and smooth (Eqs. 27-36).  Returns ``(status, k, results)``: status 0 ok,
     1 initial state not finite, 2 not finite after the propagation to sample k, 3 D not positive
@@ -962,7 +976,7 @@ def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     return status, k, result
 
 
-@njit(**_JIT)
+@_jit
 def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     """The filter (Eqs. 19-26): ``(status, k, results, stored)`` (:func:`_run`; ``stored`` the
     backward pass's arrays, module docstring)."""
@@ -1031,7 +1045,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     return 0, 0, result, stored
 
 
-@njit(**_JIT)
+@_jit
 def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     """The modified Bryson-Frazier smoother (Eqs. 27-36) over the forward pass's stored arrays:
     smoothed states ``xs`` and variances ``vs`` (N, n)."""
@@ -1204,7 +1218,7 @@ def kernel_model(mm: MeasurementModel) -> KernelModel:
     )
 
 
-@njit(**_JIT)
+@_jit
 def _evaluate(x, km):
     n = x.size
     fx = np.empty(n)
