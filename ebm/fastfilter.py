@@ -507,29 +507,92 @@ def _phit_left(PK, SG, X, out):
 
 
 @_jit
+def _propagate_covariance(PK, SG, P, ws):
+    """``P <- Phi P Phi^T`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``) by blocks,
+    symmetric (P symmetric on entry): with ``Y_K = PK P_D`` (the K rows of Phi P, D = K + G),
+    ``P_KK = Y_KD PK^T``, ``P_KG = Y_KG S_G^T``, ``P_KC = Y_KC``, ``P_GG = S_G P_GG S_G^T``,
+    ``P_GC = S_G P_GC``, P_CC unchanged; the lower blocks by symmetry."""
+    n = P.shape[0]
+    YK = ws.Y[:_NK]
+    np.dot(PK, P[:_G1], YK)
+    YG = ws.Y[_G0:_G1]  # S_G P_G, on the G and C columns
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for i in range(_GMO):
+            for j in range(_G0, n):
+                s = 0.0
+                for k in range(_GMO):
+                    s += SG[b, i, k] * P[o + k, j]
+                YG[o - _G0 + i, j] = s
+    YKD = ws.UK
+    for i in range(_NK):
+        for j in range(_G1):
+            YKD[i, j] = YK[i, j]
+    np.dot(YKD, PK.T, ws.akk)
+    for i in range(_NK):  # K x K
+        for j in range(i + 1):
+            v = 0.5 * (ws.akk[i, j] + ws.akk[j, i])
+            P[i, j] = v
+            P[j, i] = v
+    for b in range(_NGM):  # K x G and G x G: (.) S_G^T
+        o = _G0 + _GMO * b
+        for j in range(_GMO):
+            for i in range(_NK):
+                s = 0.0
+                for k in range(_GMO):
+                    s += YK[i, o + k] * SG[b, j, k]
+                P[i, o + j] = s
+                P[o + j, i] = s
+            for i in range(_G0, _G1):
+                s = 0.0
+                for k in range(_GMO):
+                    s += YG[i - _G0, o + k] * SG[b, j, k]
+                ws.Yt[i, o + j] = s
+    for i in range(_G0, _G1):
+        for j in range(_G0, i + 1):
+            v = 0.5 * (ws.Yt[i, j] + ws.Yt[j, i])
+            P[i, j] = v
+            P[j, i] = v
+    for j in range(_C0, n):  # K x C and G x C
+        for i in range(_NK):
+            P[i, j] = YK[i, j]
+            P[j, i] = YK[i, j]
+        for i in range(_G0, _G1):
+            P[i, j] = YG[i - _G0, j]
+            P[j, i] = YG[i - _G0, j]
+
+
+@_jit
 def _add_phi_q_phit(P, PK, SG, q, w, v):
     """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
-    is ``PK[:, l]`` on K, and for a Gauss-Markov state its column of S_G's block on that block's
-    rows; a calibration's is its unit vector.  ``v`` is scratch (29,)."""
+    is ``PK[:, l]`` on K, and for a Gauss-Markov state also its column of S_G's block on that block's
+    three rows; a calibration's is its unit vector.  ``v`` is scratch (29,)."""
     for l in range(_G1):
         s = w * q[l]
         if s == 0.0:
             continue
         for a in range(_NK):
             v[a] = PK[a, l]
-        for a in range(_NG):
-            v[_G0 + a] = 0.0
-        hi = _NK
-        if l >= _G0:
-            b, j = (l - _G0) // _GMO, (l - _G0) % _GMO
-            for i in range(_GMO):
-                v[_G0 + _GMO * b + i] = SG[b, i, j]
-            hi = _G0 + _GMO * (b + 1)
-        for a in range(hi):
+        if l < _G0:  # a kinematic state: K x K only
+            for a in range(_NK):
+                ca = s * v[a]
+                if ca != 0.0:
+                    for c in range(_NK):
+                        P[a, c] += ca * v[c]
+            continue
+        b, j = (l - _G0) // _GMO, (l - _G0) % _GMO
+        o = _G0 + _GMO * b
+        for i in range(_GMO):
+            v[_NK + i] = SG[b, i, j]
+        for a in range(_NK + _GMO):
             ca = s * v[a]
-            if ca != 0.0:
-                for c in range(hi):
-                    P[a, c] += ca * v[c]
+            if ca == 0.0:
+                continue
+            row = a if a < _NK else o + a - _NK
+            for c in range(_NK):
+                P[row, c] += ca * v[c]
+            for c in range(_GMO):
+                P[row, o + c] += ca * v[_NK + c]
     for l in range(_C0, q.size):
         P[l, l] += w * q[l]
 
@@ -652,9 +715,7 @@ def _rk4_step(x, P, h, km, q, ws):
                 ws.Hgg[b, i, j] = Mgg[b, i, j] + 0.5 * ws.M2gg[b, i, j] + ws.Hgg[b, i, j] / 6.0
             ws.Hgg[b, i, i] += 1.0
     # Eq. (20): P <- Phi P Phi^T + h/6 (Phi Q Phi^T + 4 Phi_half Q Phi_half^T + Q), symmetrised
-    _phi_left(PK, SG, P, ws.Y)
-    _transpose(ws.Y, ws.Yt)
-    _phi_left(PK, SG, ws.Yt, P)
+    _propagate_covariance(PK, SG, P, ws)
     _add_phi_q_phit(P, PK, SG, q, h / 6.0, ws.v)
     _add_phi_q_phit(P, ws.HK, ws.Hgg, q, 4.0 * h / 6.0, ws.v)
     for i in range(n):

@@ -122,6 +122,21 @@ def test_attitude_reference_with_wrapped_heading(campaign):
     assert np.nanmax(np.abs(fr.innovation[:, j])) < 0.5  # the short way round, not 2 pi
 
 
+def test_tuning_variants_and_a_dropped_channel(campaign):
+    """Three RK4 steps per interval, process noise on a Gauss-Markov value, a gyro bias and a vane bias (all
+    handled by the kernel's Q_d), other P0 sigmas; and a log whose left alpha vane has no value at all (the
+    channel dropped, its calibration states unobserved)."""
+    log, ac = campaign.maneuvers[2].log, campaign.aircraft
+    tuning = dict(rk4_substeps=3, process_noise={"X": 1e-4, "b_p": 1e-10, "alpha_r_bias": 1e-9},
+                  initial_sigma={"u": 2.0, "gyro_bias": 0.01}, force_bandwidth_hz=3.0)
+    problem = _problem(log, ac, **tuning)
+    assert problem.model.substeps == 3 and problem.model.Q[problem.layout.index("b_p")].any()
+    assert_equal_to_reference(problem)
+    dropped = _problem(_with_channels(log, alpha_l=np.full(log.n, np.nan)), ac)
+    assert dropped.dropped_channels == ("alpha_l",) and "alpha_l" not in dropped.channels
+    assert_equal_to_reference(dropped)
+
+
 def _changed_aircraft(ac):
     I = ac.inertia
     s = ac.sensors
