@@ -62,7 +62,7 @@ from .frozen import FrozenMap
 
 import numpy as np
 
-from . import dynamics, fastfilter, measurements
+from . import dynamics, measurements
 from .aircraft import Aircraft
 from .ekf import EKFModel, FilterError, FilterResult, ekf
 from .frames import quat_from_euler
@@ -387,8 +387,11 @@ def filter_and_smooth(problem: EstimationProblem, reference: bool = False) -> tu
     FilterError
         The filter failed numerically (the message gives the time).
     """
-    if not reference and fastfilter.unsupported_reason(problem) is None:
-        return fastfilter.filter_and_smooth(problem)
+    if not reference:
+        from . import fastfilter  # imported (numba with it) when first needed, not with this module
+
+        if fastfilter.unsupported_reason(problem) is None:
+            return fastfilter.filter_and_smooth(problem, check=False)
     fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
     return fr, mbf_smoother(fr, problem.model.normalize)
 

@@ -1383,8 +1383,9 @@ _MESSAGES = {
 }
 
 
-def filter_and_smooth(problem) -> tuple[FilterResult, SmootherResult]:
-    """Run the compiled filter and smoother on ``problem`` (check :func:`unsupported_reason` first).
+def filter_and_smooth(problem, check: bool = True) -> tuple[FilterResult, SmootherResult]:
+    """Run the compiled filter and smoother on ``problem``; ``check=False`` skips
+    :func:`unsupported_reason` where the caller has just asked it.
 
     Returns the lean :class:`~ebm.ekf.FilterResult` (``x_post``, ``variance_post``, ``innovation``,
     ``innovation_variance``, ``log_det_D``, ``used``, ``nis``; no matrices) and a
@@ -1395,9 +1396,9 @@ def filter_and_smooth(problem) -> tuple[FilterResult, SmootherResult]:
     FilterError
         As :func:`ebm.ekf.ekf`, with the same messages.
     ValueError
-        Shapes that do not match.
+        A problem the kernel does not support (with the reason), or shapes that do not match.
     """
-    reason = unsupported_reason(problem)
+    reason = unsupported_reason(problem) if check else None
     if reason is not None:
         raise ValueError(f"the compiled filter does not support this problem: {reason}")
     model = problem.model
