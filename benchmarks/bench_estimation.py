@@ -179,6 +179,28 @@ def growth_with_samples(multiples=(1, 2, 4, 8), repeats: int = 1) -> dict:
     return {"rows": rows, "linearity": linearity}
 
 
+def one_hour() -> dict:
+    """(e), long logs: :func:`hour_log` estimated (compiled): time per sample and peak memory (tracemalloc
+    and the process's peak resident set)."""
+    import resource
+
+    t0 = time.perf_counter()
+    m, aircraft = hour_log()
+    simulated = time.perf_counter() - t0
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    sh = estimate(m, aircraft)
+    seconds = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return {"maneuver": m.name, "samples": int(m.n), "sample_rate_hz": 50.0, "seconds_simulating": simulated,
+            "seconds": seconds, "us_per_sample": 1e6 * seconds / m.n, "peak_bytes": int(peak),
+            "peak_rss_bytes": int(rss), "peak_rss_bytes_before": int(rss_before),
+            "diverged": bool(sh.health.diverged)}
+
+
 def growth_with_maneuvers(counts=(1, 2, 4, 8, 15)) -> dict:
     """(d), maneuvers: campaigns of 1 to 15 maneuvers through the whole pipeline."""
     rows = []
@@ -240,6 +262,11 @@ def table(results: dict) -> str:
                          f"{r['peak_bytes'] / 2**20:14.1f} {r['peak_bytes_per_sample']:14.0f}")
         k = g["rows"][-1]["multiple"]
         lines.append(f"    compiled: {k}N / ({k} x N) = {g['linearity']:.3f} (target: 8N within 10% of 8 x N)")
+    h = results.get("hour")
+    if h:
+        lines.append(f"(e) {h['samples']} samples at {h['sample_rate_hz']:g} Hz ({h['samples'] / h['sample_rate_hz'] / 3600:.2f} h): "
+                     f"{h['seconds']:.1f} s, {h['us_per_sample']:.1f} us/sample; peak {h['peak_bytes'] / 2**30:.2f} GiB traced, "
+                     f"process peak {h['peak_rss_bytes'] / 2**30:.2f} GiB; filter {'DIVERGED' if h['diverged'] else 'healthy'}")
     n = results.get("maneuvers")
     if n:
         lines.append("(d) maneuvers   seconds   per maneuver")
@@ -254,6 +281,8 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer repeats, no campaign-size growth (a smoke run)")
     p.add_argument("--json", type=Path, help="write the results here as JSON")
     p.add_argument("--maneuver-only", action="store_true", help="only (a) and (b)")
+    p.add_argument("--hour", action="store_true",
+                   help="also simulate a 1-hour 50 Hz log (a few minutes) and estimate it: time and memory")
     args = p.parse_args(argv)
     results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "machine": machine()}
     results["one_maneuver"] = one_maneuver(repeats=2 if args.quick else 5, baseline_repeats=1 if args.quick else 3)
@@ -262,6 +291,8 @@ def main(argv=None) -> int:
         results["samples"] = growth_with_samples((1, 2) if args.quick else (1, 2, 4, 8))
     if not (args.quick or args.maneuver_only):
         results["maneuvers"] = growth_with_maneuvers()
+    if args.hour:
+        results["hour"] = one_hour()
     print(table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
