@@ -1312,7 +1312,10 @@ def evaluate_model(km: KernelModel, x: np.ndarray):
 
 
 def _close(a, b) -> bool:
-    return bool(np.all(np.abs(np.asarray(a) - np.asarray(b)) <= _CHECK_TOLERANCE * (1.0 + np.abs(b))))
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        near = np.abs(a - b) <= _CHECK_TOLERANCE * (1.0 + np.abs(b))
+    return bool(np.all(near | (a == b) | (np.isnan(a) & np.isnan(b))))
 
 
 def unsupported_reason(problem) -> str | None:
@@ -1355,9 +1358,10 @@ def unsupported_reason(problem) -> str | None:
     shift = np.sin(np.arange(1.0, n + 1.0))  # a deterministic perturbation of every state
     for x in (problem.x0, problem.x0 + 0.01 * shift):
         fx, F, y, H = evaluate_model(km, x)
-        if not (_close(fx, model.f(x)) and _close(F, model.F(x)) and _close(H, model.H(x))):
+        with np.errstate(all="ignore"):  # a check, not the filter: an overflow here is the filter's to report
+            fr, Fr, yr, Hr = model.f(x), model.F(x), model.h(x), model.H(x)
+        if not (_close(fx, fr) and _close(F, Fr) and _close(H, Hr)):
             return "the model's f, F or H differ from the kernel's"
-        yr = model.h(x)
         if any(c in ATTITUDE for c in problem.channels):  # compare angles the short way round
             d = np.where(wrapped, np.angle(np.exp(1j * (y - yr))), y - yr)
             if not np.all(np.abs(d) <= _CHECK_TOLERANCE * (1.0 + np.abs(yr))):

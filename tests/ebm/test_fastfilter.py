@@ -244,6 +244,15 @@ def test_a_failing_filter_raises_like_the_reference(campaign):
         fastfilter.filter_and_smooth(bad)
     with pytest.raises(FilterError, match="initial state or covariance is not finite"):
         ekf(bad.model, bad.t, bad.z, bad.x0, bad.P0)
+    x0 = problem.x0.copy()
+    x0[problem.layout.IU] = 1e153  # the state overflows in the first interval
+    huge = dataclasses.replace(problem, x0=x0)
+    assert fastfilter.unsupported_reason(huge) is None
+    with pytest.raises(FilterError, match=r"not finite at t = ") as fast_error:
+        fastfilter.filter_and_smooth(huge)
+    with np.errstate(all="ignore"), pytest.raises(FilterError, match=r"not finite at t = ") as ref_error:
+        ekf(huge.model, huge.t, huge.z, huge.x0, huge.P0)
+    assert str(fast_error.value) == str(ref_error.value)
     R = problem.model.R * 0.0  # no measurement noise and a channel with no prior uncertainty: D singular
     P0 = problem.P0.copy()
     i = problem.layout.ZPOS
