@@ -970,12 +970,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
             P[j, i] = v
     _normalize_quaternion(x)  # Eq. (22)
     # and D_u^-1 and H^T D_u^-1 dz = H^T Lc^-T e
-    for c in range(mu):  # D_u^-1 column by column: Lc^T (Di e_c) = Li e_c by back substitution
-        for a in range(mu - 1, -1, -1):
-            s = Li[a, c]
-            for b in range(a + 1, mu):
-                s -= Lc[b, a] * Di[b, c]
-            Di[a, c] = s / Lc[a, a]
+    np.dot(Li.T, Li, Di)  # D_u^-1 = Lc^-T Lc^-1
     for a in range(mu):
         s = 0.0
         for c in range(a, mu):
