@@ -769,9 +769,9 @@ def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
             if col >= 0:
                 hv = Hk[i, c]
                 if hv != 0.0:
-                    row = AR[sw.rpos[col]]
+                    rp = sw.rpos[col]
                     for b in range(n):
-                        row[b] -= hv * KTk[i, b]
+                        AR[rp, b] -= hv * KTk[i, b]
     return r
 
 
@@ -785,7 +785,9 @@ def _at_m_a(r, sw, M, out):
     TR = sw.flat_TR[:r * n].reshape((n, r))
     T = sw.T
     for j in range(r):
-        MR[j, :] = M[sw.rlist[j]]
+        rj = sw.rlist[j]
+        for b in range(n):
+            MR[j, b] = M[rj, b]
     np.dot(AR.T, MR, T)  # A^T M
     for i in range(n):
         if sw.rpos[i] < 0:
@@ -813,7 +815,9 @@ def _a_m_at(r, sw, M, out):
     np.dot(AR, M, MR)  # the rows R of A M; the others are M's
     T[:, :] = M
     for j in range(r):
-        T[sw.rlist[j]] = MR[j]
+        rj = sw.rlist[j]
+        for b in range(n):
+            T[rj, b] = MR[j, b]
     np.dot(T, AR.T, TR)  # the columns R of (A M) A^T; the others are (A M)'s
     out[:, :] = T
     for i in range(n):
@@ -906,7 +910,8 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
         dz[a] = d
         for b in range(mu):
             Du[a, b] = D[i, idx[b]]
-        Uu[a, :] = UT[i]
+        for b in range(n):
+            Uu[a, b] = UT[i, b]
     # Cholesky D_u = Lc Lc^T, and Li = Lc^-1 (lower triangular, column by column)
     for a in range(mu):
         for b in range(a + 1):
@@ -950,7 +955,8 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     for a in range(mu):
         i = idx[a]
         innov[k, i] = dz[a]
-        KT[k, i] = Ku[a]
+        for b in range(n):
+            KT[k, i, b] = Ku[a, b]
         for c in range(W):
             col = km.hcol[i, c]
             if col >= 0:
