@@ -10,7 +10,7 @@ help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
 	@echo "make test       create .venv, install ebm with test extras, run the default test suite"
 	@echo "make test-slow  the slow tests only (marked 'slow')"
-	@echo "make bench      the estimation benchmark against a filterpy baseline and a 1-hour log (one core, ~10 min); writes benchmarks/estimation.json"
+	@echo "make bench      the estimation benchmark against a filterpy baseline and a 1-hour log (one core, ~15 min); writes benchmarks/estimation.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
