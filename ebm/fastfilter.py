@@ -368,45 +368,7 @@ def _measure(x, km, y, H):
 
 
 # =================================================================================================
-# small dense helpers (contiguous 2-D arrays; zero entries of the left factor are skipped)
-
-
-@_jit
-def _mm_add(C, A, B, alpha):
-    """``C += alpha A B``."""
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            if a != 0.0:
-                a *= alpha
-                for j in range(B.shape[1]):
-                    C[i, j] += a * B[k, j]
-
-
-@_jit
-def _mtm_add(C, A, B, alpha):
-    """``C += alpha A^T B``."""
-    for k in range(A.shape[0]):
-        for i in range(A.shape[1]):
-            a = A[k, i]
-            if a != 0.0:
-                a *= alpha
-                for j in range(B.shape[1]):
-                    C[i, j] += a * B[k, j]
-
-
-@_jit
-def _set_identity(A):
-    A[:, :] = 0.0
-    for i in range(min(A.shape[0], A.shape[1])):
-        A[i, i] = 1.0
-
-
-@_jit
-def _transpose(A, out):
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            out[j, i] = A[i, j]
+# small helpers
 
 
 @_jit
@@ -471,42 +433,6 @@ def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
 
 
 @_jit
-def _phi_left(PK, SG, X, out):
-    """``out = Phi X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
-    S_G block diagonal (6, 3, 3)) and X (n, p)."""
-    np.dot(PK, X[:_G1], out[:_NK])
-    p = X.shape[1]
-    for b in range(_NGM):
-        o = _G0 + _GMO * b
-        for i in range(_GMO):
-            for j in range(p):
-                out[o + i, j] = 0.0
-            for k in range(_GMO):
-                v = SG[b, i, k]
-                if v != 0.0:
-                    for j in range(p):
-                        out[o + i, j] += v * X[o + k, j]
-    out[_C0:] = X[_C0:]
-
-
-@_jit
-def _phit_left(PK, SG, X, out):
-    """``out = Phi^T X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
-    S_G block diagonal (6, 3, 3)) and X (n, p)."""
-    np.dot(PK.T, X[:_NK], out[:_G1])
-    p = X.shape[1]
-    for b in range(_NGM):
-        o = _G0 + _GMO * b
-        for k in range(_GMO):
-            for i in range(_GMO):
-                v = SG[b, k, i]
-                if v != 0.0:
-                    for j in range(p):
-                        out[o + i, j] += v * X[o + k, j]
-    out[_C0:] = X[_C0:]
-
-
-@_jit
 def _propagate_covariance(PK, SG, P, ws):
     """``P <- Phi P Phi^T`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``) by blocks,
     symmetric (P symmetric on entry): with ``Y_K = PK P_D`` (the K rows of Phi P, D = K + G),
@@ -560,6 +486,45 @@ def _propagate_covariance(PK, SG, P, ws):
         for i in range(_G0, _G1):
             P[i, j] = YG[i - _G0, j]
             P[j, i] = YG[i - _G0, j]
+
+
+@_jit
+def _congruence_phi(PK, SG, Lam, W, WDK, OUT):
+    """``Lambda <- Phi^T Lambda Phi`` (Eq. 32 over an interval) by blocks, symmetric: with
+    ``W_D = Phi^T[D, :] Lambda = PK^T Lambda_K + [0; S_G^T Lambda_G]`` (D = K + G),
+    ``Lambda_DD = W_DK PK + [0 | W_DG S_G]``, ``Lambda_DC = W_DC``, Lambda_CC unchanged.
+    ``W`` (n, n), ``WDK`` (29, 11) and ``OUT`` (29, 29) are scratch."""
+    n = Lam.shape[0]
+    WD = W[:_G1]
+    np.dot(PK.T, Lam[:_NK], WD)
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for k in range(_GMO):
+            for i in range(_GMO):
+                v = SG[b, k, i]
+                if v != 0.0:
+                    for j in range(n):
+                        WD[o + i, j] += v * Lam[o + k, j]
+    for i in range(_G1):
+        for j in range(_NK):
+            WDK[i, j] = WD[i, j]
+    np.dot(WDK, PK, OUT)
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for j in range(_GMO):
+            for i in range(_G1):
+                s = 0.0
+                for k in range(_GMO):
+                    s += WD[i, o + k] * SG[b, k, j]
+                OUT[i, o + j] += s
+    for i in range(_G1):
+        for j in range(i + 1):
+            v = 0.5 * (OUT[i, j] + OUT[j, i])
+            Lam[i, j] = v
+            Lam[j, i] = v
+        for j in range(_C0, n):
+            Lam[i, j] = WD[i, j]
+            Lam[j, i] = WD[i, j]
 
 
 @_jit
@@ -1120,6 +1085,8 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     Lam = np.zeros((n, n))
     T = np.empty((n, n))
     Wk = np.empty((n, n))
+    WDK = np.empty((_G1, _NK))
+    OUTD = np.empty((_G1, _G1))
     sw = _new_sandwich(n)
     Z = np.empty((m, n))
     tmp = np.empty(n)
@@ -1198,10 +1165,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             for i in range(_C0, n):
                 tmp[i] = lam[i]
             lam[:] = tmp
-            _phit_left(PK, SG, Lam, Wk)
-            _transpose(Wk, T)
-            _phit_left(PK, SG, T, Lam)
-            _symmetrize(Lam)
+            _congruence_phi(PK, SG, Lam, Wk, WDK, OUTD)
 
 
 # =================================================================================================
