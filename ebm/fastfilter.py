@@ -383,12 +383,24 @@ def _symmetrize(P):
 
 
 @_jit
-def _all_finite(a):
-    """Whether every entry of ``a`` is finite: ``v * 0`` is NaN exactly for a NaN or infinite ``v``."""
-    s = 0.0
-    for v in a.ravel():
-        s += v * 0.0
-    return s == 0.0
+def _finite_vector(x):
+    """Whether every entry of x (n,) is finite (no early exit: the loop vectorises)."""
+    ok = True
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            ok = False
+    return ok
+
+
+@_jit
+def _finite_matrix(P):
+    """Whether every entry of P (n, n) is finite."""
+    ok = True
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            if not np.isfinite(P[i, j]):
+                ok = False
+    return ok
 
 
 # =================================================================================================
@@ -1031,7 +1043,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs)
     stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
     update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
-    if not (_all_finite(x0) and _all_finite(P0)):
+    if not (_finite_vector(x0) and _finite_matrix(P0)):
         return 1, 0, result, stored
     ws = _new_step(n)
     wu = _new_update(n, m)
@@ -1057,13 +1069,13 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
                     _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk)
                     ws.TK[:, :] = ws.UK
                     ws.Tgg[:, :, :] = ws.Ugg
-        if not (_all_finite(x) and _all_finite(P)):
+        if not (_finite_vector(x) and _finite_matrix(P)):
             return 2, k, result, stored
         PhK[k] = ws.TK
         PhS[k] = ws.Tgg
         if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
-        if not (_all_finite(x) and _all_finite(P)):
+        if not (_finite_vector(x) and _finite_matrix(P)):
             return 4, k, result, stored
         xf[k] = x
         for i in range(n):
