@@ -425,12 +425,12 @@ def _kg_times_gm_add(C, A, B):
     """``C += A B`` for A (11, 18) and a block-diagonal B (6, 3, 3) (C, A may be column slices)."""
     for b in range(_NGM):
         o = _GMO * b
-        for k in range(_GMO):
-            for j in range(_GMO):
-                v = B[b, k, j]
-                if v != 0.0:
-                    for i in range(A.shape[0]):
-                        C[i, o + j] += A[i, o + k] * v
+        for i in range(A.shape[0]):
+            for k in range(_GMO):
+                a = A[i, o + k]
+                if a != 0.0:
+                    for j in range(_GMO):
+                        C[i, o + j] += a * B[b, k, j]
 
 
 @_jit
@@ -1100,7 +1100,10 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     WDK = np.empty((_G1, _NK))
     OUTD = np.empty((_G1, _G1))
     sw = _new_sandwich(n)
-    Z = np.empty((m, n))
+    flat_HR = np.empty(m * n)
+    flat_DI = np.empty(m * m)
+    flat_ZR = np.empty(m * n)
+    flat_HDH = np.empty(n * n)
     tmp = np.empty(n)
     for k in range(N - 1, -1, -1):
         _unpack_lower(Ppost[k], P)
@@ -1139,25 +1142,26 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                 lam[i] = tmp[i] - cvec[k, i]
             # Eq. (34): Lambda(-) = (I - K H)^T Lambda(+) (I - K H) + H^T D^-1 H
             _a_m_at(r, sw, Lam, Lam)
-            Z[:, :] = 0.0  # D^-1 H over the used channels, on H's columns
+            # + H^T D^-1 H, on the measured states: H_R (mu, r) dense, H_R^T (D_u^-1 H_R)
+            HR = flat_HR[:mu * r].reshape((mu, r))
+            DI = flat_DI[:mu * mu].reshape((mu, mu))
+            ZR = flat_ZR[:mu * r].reshape((mu, r))
+            HDH = flat_HDH[:r * r].reshape((r, r))
+            HR[:, :] = 0.0
             for a in range(mu):
                 i = idx[a]
+                for c in range(mu):
+                    DI[a, c] = Dinv[k, i, idx[c]]
                 for c in range(W):
                     col = km.hcol[i, c]
                     if col >= 0:
-                        hv = Hc[k, i, c]
-                        for a2 in range(mu):
-                            i2 = idx[a2]
-                            Z[i2, col] += Dinv[k, i2, i] * hv
-            for a in range(mu):  # + H^T (D^-1 H)
-                i = idx[a]
-                for c in range(W):
-                    col = km.hcol[i, c]
-                    if col >= 0:
-                        hv = Hc[k, i, c]
-                        if hv != 0.0:
-                            for b in range(n):
-                                Lam[col, b] += hv * Z[i, b]
+                        HR[a, sw.rpos[col]] += Hc[k, i, c]
+            np.dot(DI, HR, ZR)
+            np.dot(HR.T, ZR, HDH)
+            for a in range(r):
+                ra = sw.rlist[a]
+                for c in range(r):
+                    Lam[ra, sw.rlist[c]] += HDH[a, c]
             _symmetrize(Lam)
         if k > 0:
             # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
