@@ -107,6 +107,7 @@ def _jit(fn):
     except RuntimeError:  # numba: "cannot cache function ...: no locator available"
         return njit(**{**_JIT, "cache": False})(fn)
 
+
 __all__ = ["unsupported_reason", "filter_and_smooth", "kernel_model", "evaluate_model", "stored_bytes_per_sample",
            "HAVE_NUMBA"]
 
