@@ -107,6 +107,7 @@ def _jit(fn):
     except RuntimeError:  # numba: "cannot cache function ...: no locator available"
         return njit(**{**_JIT, "cache": False})(fn)
 
+
 __all__ = ["unsupported_reason", "filter_and_smooth", "kernel_model", "evaluate_model", "stored_bytes_per_sample",
            "HAVE_NUMBA"]
 
@@ -368,45 +369,7 @@ def _measure(x, km, y, H):
 
 
 # =================================================================================================
-# small dense helpers (contiguous 2-D arrays; zero entries of the left factor are skipped)
-
-
-@_jit
-def _mm_add(C, A, B, alpha):
-    """``C += alpha A B``."""
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            if a != 0.0:
-                a *= alpha
-                for j in range(B.shape[1]):
-                    C[i, j] += a * B[k, j]
-
-
-@_jit
-def _mtm_add(C, A, B, alpha):
-    """``C += alpha A^T B``."""
-    for k in range(A.shape[0]):
-        for i in range(A.shape[1]):
-            a = A[k, i]
-            if a != 0.0:
-                a *= alpha
-                for j in range(B.shape[1]):
-                    C[i, j] += a * B[k, j]
-
-
-@_jit
-def _set_identity(A):
-    A[:, :] = 0.0
-    for i in range(min(A.shape[0], A.shape[1])):
-        A[i, i] = 1.0
-
-
-@_jit
-def _transpose(A, out):
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            out[j, i] = A[i, j]
+# small helpers
 
 
 @_jit
@@ -421,12 +384,24 @@ def _symmetrize(P):
 
 
 @_jit
-def _all_finite(a):
-    """Whether every entry of ``a`` is finite: ``v * 0`` is NaN exactly for a NaN or infinite ``v``."""
-    s = 0.0
-    for v in a.ravel():
-        s += v * 0.0
-    return s == 0.0
+def _finite_vector(x):
+    """Whether every entry of x (n,) is finite (no early exit: the loop vectorises)."""
+    ok = True
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            ok = False
+    return ok
+
+
+@_jit
+def _finite_matrix(P):
+    """Whether every entry of P (n, n) is finite."""
+    ok = True
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            if not np.isfinite(P[i, j]):
+                ok = False
+    return ok
 
 
 # =================================================================================================
@@ -451,12 +426,12 @@ def _kg_times_gm_add(C, A, B):
     """``C += A B`` for A (11, 18) and a block-diagonal B (6, 3, 3) (C, A may be column slices)."""
     for b in range(_NGM):
         o = _GMO * b
-        for k in range(_GMO):
-            for j in range(_GMO):
-                v = B[b, k, j]
-                if v != 0.0:
-                    for i in range(A.shape[0]):
-                        C[i, o + j] += A[i, o + k] * v
+        for i in range(A.shape[0]):
+            for k in range(_GMO):
+                a = A[i, o + k]
+                if a != 0.0:
+                    for j in range(_GMO):
+                        C[i, o + j] += a * B[b, k, j]
 
 
 @_jit
@@ -468,42 +443,6 @@ def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
     np.dot(akk, BK, CK)
     _kg_times_gm_add(CK[:, _NK:], AK[:, _NK:], Bgg)
     _gm_product(Agg, Bgg, Cgg)
-
-
-@_jit
-def _phi_left(PK, SG, X, out):
-    """``out = Phi X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
-    S_G block diagonal (6, 3, 3)) and X (n, p)."""
-    np.dot(PK, X[:_G1], out[:_NK])
-    p = X.shape[1]
-    for b in range(_NGM):
-        o = _G0 + _GMO * b
-        for i in range(_GMO):
-            for j in range(p):
-                out[o + i, j] = 0.0
-            for k in range(_GMO):
-                v = SG[b, i, k]
-                if v != 0.0:
-                    for j in range(p):
-                        out[o + i, j] += v * X[o + k, j]
-    out[_C0:] = X[_C0:]
-
-
-@_jit
-def _phit_left(PK, SG, X, out):
-    """``out = Phi^T X`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``,
-    S_G block diagonal (6, 3, 3)) and X (n, p)."""
-    np.dot(PK.T, X[:_NK], out[:_G1])
-    p = X.shape[1]
-    for b in range(_NGM):
-        o = _G0 + _GMO * b
-        for k in range(_GMO):
-            for i in range(_GMO):
-                v = SG[b, k, i]
-                if v != 0.0:
-                    for j in range(p):
-                        out[o + i, j] += v * X[o + k, j]
-    out[_C0:] = X[_C0:]
 
 
 @_jit
@@ -560,6 +499,45 @@ def _propagate_covariance(PK, SG, P, ws):
         for i in range(_G0, _G1):
             P[i, j] = YG[i - _G0, j]
             P[j, i] = YG[i - _G0, j]
+
+
+@_jit
+def _congruence_phi(PK, SG, Lam, W, WDK, OUT):
+    """``Lambda <- Phi^T Lambda Phi`` (Eq. 32 over an interval) by blocks, symmetric: with
+    ``W_D = Phi^T[D, :] Lambda = PK^T Lambda_K + [0; S_G^T Lambda_G]`` (D = K + G),
+    ``Lambda_DD = W_DK PK + [0 | W_DG S_G]``, ``Lambda_DC = W_DC``, Lambda_CC unchanged.
+    ``W`` (n, n), ``WDK`` (29, 11) and ``OUT`` (29, 29) are scratch."""
+    n = Lam.shape[0]
+    WD = W[:_G1]
+    np.dot(PK.T, Lam[:_NK], WD)
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for k in range(_GMO):
+            for i in range(_GMO):
+                v = SG[b, k, i]
+                if v != 0.0:
+                    for j in range(n):
+                        WD[o + i, j] += v * Lam[o + k, j]
+    for i in range(_G1):
+        for j in range(_NK):
+            WDK[i, j] = WD[i, j]
+    np.dot(WDK, PK, OUT)
+    for b in range(_NGM):
+        o = _G0 + _GMO * b
+        for j in range(_GMO):
+            for i in range(_G1):
+                s = 0.0
+                for k in range(_GMO):
+                    s += WD[i, o + k] * SG[b, k, j]
+                OUT[i, o + j] += s
+    for i in range(_G1):
+        for j in range(i + 1):
+            v = 0.5 * (OUT[i, j] + OUT[j, i])
+            Lam[i, j] = v
+            Lam[j, i] = v
+        for j in range(_C0, n):
+            Lam[i, j] = WD[i, j]
+            Lam[j, i] = WD[i, j]
 
 
 @_jit
@@ -1066,7 +1044,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs)
     stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
     update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
-    if not (_all_finite(x0) and _all_finite(P0)):
+    if not (_finite_vector(x0) and _finite_matrix(P0)):
         return 1, 0, result, stored
     ws = _new_step(n)
     wu = _new_update(n, m)
@@ -1092,13 +1070,13 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
                     _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk)
                     ws.TK[:, :] = ws.UK
                     ws.Tgg[:, :, :] = ws.Ugg
-        if not (_all_finite(x) and _all_finite(P)):
+        if not (_finite_vector(x) and _finite_matrix(P)):
             return 2, k, result, stored
         PhK[k] = ws.TK
         PhS[k] = ws.Tgg
         if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
-        if not (_all_finite(x) and _all_finite(P)):
+        if not (_finite_vector(x) and _finite_matrix(P)):
             return 4, k, result, stored
         xf[k] = x
         for i in range(n):
@@ -1120,8 +1098,13 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
     Lam = np.zeros((n, n))
     T = np.empty((n, n))
     Wk = np.empty((n, n))
+    WDK = np.empty((_G1, _NK))
+    OUTD = np.empty((_G1, _G1))
     sw = _new_sandwich(n)
-    Z = np.empty((m, n))
+    flat_HR = np.empty(m * n)
+    flat_DI = np.empty(m * m)
+    flat_ZR = np.empty(m * n)
+    flat_HDH = np.empty(n * n)
     tmp = np.empty(n)
     for k in range(N - 1, -1, -1):
         _unpack_lower(Ppost[k], P)
@@ -1160,25 +1143,26 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                 lam[i] = tmp[i] - cvec[k, i]
             # Eq. (34): Lambda(-) = (I - K H)^T Lambda(+) (I - K H) + H^T D^-1 H
             _a_m_at(r, sw, Lam, Lam)
-            Z[:, :] = 0.0  # D^-1 H over the used channels, on H's columns
+            # + H^T D^-1 H, on the measured states: H_R (mu, r) dense, H_R^T (D_u^-1 H_R)
+            HR = flat_HR[:mu * r].reshape((mu, r))
+            DI = flat_DI[:mu * mu].reshape((mu, mu))
+            ZR = flat_ZR[:mu * r].reshape((mu, r))
+            HDH = flat_HDH[:r * r].reshape((r, r))
+            HR[:, :] = 0.0
             for a in range(mu):
                 i = idx[a]
+                for c in range(mu):
+                    DI[a, c] = Dinv[k, i, idx[c]]
                 for c in range(W):
                     col = km.hcol[i, c]
                     if col >= 0:
-                        hv = Hc[k, i, c]
-                        for a2 in range(mu):
-                            i2 = idx[a2]
-                            Z[i2, col] += Dinv[k, i2, i] * hv
-            for a in range(mu):  # + H^T (D^-1 H)
-                i = idx[a]
-                for c in range(W):
-                    col = km.hcol[i, c]
-                    if col >= 0:
-                        hv = Hc[k, i, c]
-                        if hv != 0.0:
-                            for b in range(n):
-                                Lam[col, b] += hv * Z[i, b]
+                        HR[a, sw.rpos[col]] += Hc[k, i, c]
+            np.dot(DI, HR, ZR)
+            np.dot(HR.T, ZR, HDH)
+            for a in range(r):
+                ra = sw.rlist[a]
+                for c in range(r):
+                    Lam[ra, sw.rlist[c]] += HDH[a, c]
             _symmetrize(Lam)
         if k > 0:
             # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
@@ -1198,10 +1182,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             for i in range(_C0, n):
                 tmp[i] = lam[i]
             lam[:] = tmp
-            _phit_left(PK, SG, Lam, Wk)
-            _transpose(Wk, T)
-            _phit_left(PK, SG, T, Lam)
-            _symmetrize(Lam)
+            _congruence_phi(PK, SG, Lam, Wk, WDK, OUTD)
 
 
 # =================================================================================================
