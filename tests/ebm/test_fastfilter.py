@@ -7,6 +7,11 @@
 * innovations: ``|nu - nu_ref| <= TOL * innovation_sigma_ref``, NaN at the same places;
 * NIS: ``|nis - nis_ref| <= TOL * max(1, nis_ref)``, NaN at the same places; the used mask identical;
 * the innovation likelihood (hypotheses.filter_nll): ``|J - J_ref| <= TOL * max(1, |J_ref|)``.
+
+Measured (this machine): 2e-11 to 5e-11 sigma in the states and below 3e-11 in the sigmas on the
+campaign's maneuvers; the data gap is the worst case (1.6e-10 sigma in the filtered states): the
+first update after it shrinks variances by up to 9e5, and the reference itself moves by 3.7e-10
+sigma there when Q and R change by one part in 1e16.
 """
 import dataclasses
 
