@@ -32,6 +32,7 @@ from numba import njit
 from . import atmosphere
 from .coefficients import COEFFICIENTS, LATERAL_ODD
 from .dynamics import DynamicsParams, _moment_arms
+from .simulate import left_envelope
 
 __all__ = ["CompiledModel", "compile_model", "coefficients_at", "fly_compiled", "POINT_VARIABLES"]
 
@@ -392,5 +393,4 @@ def fly_compiled(model, aircraft, x0, t, controls, control_t=None, layout=None, 
     if stopped < 0:
         return xs, None, "flew the whole maneuver"
     at = float(t[stopped])
-    return xs, at, (f"the simulated flight left the envelope (V < 3 m/s, |alpha| > 90 deg or not finite) "
-                    f"after t = {at:.2f} s")
+    return xs, at, left_envelope(at)

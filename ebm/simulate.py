@@ -129,6 +129,11 @@ def trim_model(model: AeroModel, aircraft: Aircraft, V: float, h: float, layout=
     return ModelTrim(state(sol.x), {**zero, "de": de}, alpha, theta, float(V), float(h), res)
 
 
+def left_envelope(at: float) -> str:
+    """The message of a validation flight that left the envelope after ``at`` [s]."""
+    return f"the simulated flight left the envelope (V < 3 m/s, |alpha| > 90 deg or not finite) after t = {at:.2f} s"
+
+
 def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=None, layout=None,
               substeps: int = 2, reference: bool = False) -> tuple[np.ndarray, float | None, str]:
     """Fly ``model`` from state ``x0`` through the sample times ``t`` [s] with the given control histories.
@@ -200,7 +205,7 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
                 d, x_full = rates(xk, t[k])
             if not inside(xk) or not np.all(np.isfinite(x_full)):
                 stopped = float(t[k - 1] if k else t[0])
-                message = f"the simulated flight left the envelope (V < 3 m/s, |alpha| > 90 deg or not finite) after t = {stopped:.2f} s"
+                message = left_envelope(stopped)
                 break
             xs[k] = x_full
             if k == N - 1:

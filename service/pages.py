@@ -141,6 +141,15 @@ def campaign(campaign_id: int, request: Request, role: str = Depends(page_role(R
                  error=None, refresh=REFRESH_SECONDS if view["busy"] else None, **view)
 
 
+def _campaign_error(request: Request, session: Session, campaign_id: int, role: str, e: HTTPException):
+    """The campaign page again with a form's error on it; an unknown campaign stays a 404."""
+    if e.status_code == 404:
+        raise e
+    view = _campaign_view(session, campaign_id)
+    return _page(request, "campaign.html.j2", e.status_code, role=role, notice=None, error=e.detail,
+                 refresh=None, **view)
+
+
 @router.post("/campaigns/{campaign_id}/upload")
 def upload(campaign_id: int, request: Request, file: UploadFile = File(...), name: str = Form(""),
            role: str = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
@@ -149,11 +158,7 @@ def upload(campaign_id: int, request: Request, file: UploadFile = File(...), nam
         data = _read_limited(file, settings.max_upload_bytes)
         accepted = accept_upload(session, settings, campaign_id, data, file.filename, name or None)
     except HTTPException as e:
-        if e.status_code == 404:
-            raise
-        view = _campaign_view(session, campaign_id)
-        return _page(request, "campaign.html.j2", e.status_code, role=role, notice=None, error=e.detail,
-                     refresh=None, **view)
+        return _campaign_error(request, session, campaign_id, role, e)
     what = f"{accepted.name} (already here)" if accepted.existing else accepted.name
     return RedirectResponse(f"/campaigns/{campaign_id}?uploaded={what}", status_code=303)
 
@@ -165,11 +170,7 @@ def start_model(campaign_id: int, request: Request, holdout: list[str] = Form(de
         accepted = queue_model(session, request.app.state.settings, campaign_id,
                                ModelCreate(holdout=holdout, diagnose=bool(diagnose)))
     except HTTPException as e:
-        if e.status_code == 404:
-            raise
-        view = _campaign_view(session, campaign_id)
-        return _page(request, "campaign.html.j2", e.status_code, role=role, notice=None, error=e.detail,
-                     refresh=None, **view)
+        return _campaign_error(request, session, campaign_id, role, e)
     return RedirectResponse(f"/models/{accepted.model_id}", status_code=303)
 
 
