@@ -1002,13 +1002,31 @@ def _unpack_lower(packed, P):
             k += 1
 
 
+def _stored_doubles(n: int, m: int, width: int = _H_WIDTH) -> int:
+    """Doubles the backward pass's arrays take per sample (module docstring)."""
+    return n * (n + 1) // 2 + _NK * _G1 + _NGM * _GMO * _GMO + m * n + m * width + m * m + n
+
+
 @_jit
-def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
+def _stored_views(store, N, n, m, W):
+    """``(Ppost, PhK, PhS, KT, Hc, Dinv, cvec)``: the backward pass's arrays as views of ``store``."""
+    sizes = (n * (n + 1) // 2, _NK * _G1, _NGM * _GMO * _GMO, m * n, m * W, m * m, n)
+    o = np.empty(len(sizes) + 1, np.int64)
+    o[0] = 0
+    for i in range(len(sizes)):
+        o[i + 1] = o[i] + N * sizes[i]
+    return (store[o[0]:o[1]].reshape((N, sizes[0])), store[o[1]:o[2]].reshape((N, _NK, _G1)),
+            store[o[2]:o[3]].reshape((N, _NGM, _GMO, _GMO)), store[o[3]:o[4]].reshape((N, m, n)),
+            store[o[4]:o[5]].reshape((N, m, W)), store[o[5]:o[6]].reshape((N, m, m)), store[o[6]:o[7]].reshape((N, n)))
+
+
+@_jit
+def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     """Filter (Eqs. 19-26) and smooth (Eqs. 27-36).  Returns ``(status, k, results)``: status 0 ok,
     1 initial state not finite, 2 not finite after the propagation to sample k, 3 D not positive
     definite at k, 4 not finite after the update at k; results ``(xf, vf, innov, dvar, used, nis,
-    logdet, xs, vs)``."""
-    status, k, result, stored = _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km)
+    logdet, xs, vs)``.  ``store`` (N * :func:`_stored_doubles`) holds the backward pass's arrays."""
+    status, k, result, stored = _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store)
     if status == 0:
         xf, vf, innov, dvar, used, nis, logdet, xs, vs = result
         Ppost, PhK, PhS, KT, Hc, Dinv, cvec = stored
@@ -1017,9 +1035,9 @@ def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
 
 
 @_jit
-def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
+def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     """The filter (Eqs. 19-26): ``(status, k, results, stored)`` (:func:`_run`; ``stored`` the
-    backward pass's arrays, module docstring)."""
+    backward pass's arrays, module docstring, as views of ``store``)."""
     N, m = z.shape
     n = x0.size
     W = km.hcol.shape[1]
@@ -1034,13 +1052,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
     xs = np.empty((N, n))
     vs = np.empty((N, n))
     # for the backward pass only (module docstring)
-    Ppost = np.empty((N, n * (n + 1) // 2))
-    PhK = np.empty((N, _NK, _G1))
-    PhS = np.empty((N, _NGM, _GMO, _GMO))
-    KT = np.zeros((N, m, n))
-    Hc = np.zeros((N, m, W))
-    Dinv = np.zeros((N, m, m))
-    cvec = np.zeros((N, n))
+    Ppost, PhK, PhS, KT, Hc, Dinv, cvec = _stored_views(store, N, n, m, W)
     result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs)
     stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
     update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
@@ -1074,6 +1086,10 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km):
             return 2, k, result, stored
         PhK[k] = ws.TK
         PhS[k] = ws.Tgg
+        KT[k] = 0.0  # written where channels are used (store is not zeroed: its pages are touched here first)
+        Hc[k] = 0.0
+        Dinv[k] = 0.0
+        cvec[k] = 0.0
         if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
         if not (_finite_vector(x) and _finite_matrix(P)):
@@ -1399,9 +1415,13 @@ def filter_and_smooth(problem, check: bool = True) -> tuple[FilterResult, Smooth
     km = kernel_model(problem.measurement_model)
     dt_nominal = float(np.median(np.diff(t))) if N > 1 else 1.0
     wrapped = np.zeros(m, bool) if model.wrapped is None else np.asarray(model.wrapped, bool)
+    # one numpy buffer for what the backward pass reads: numpy asks the kernel for huge pages for a
+    # buffer this size (fewer page faults than numba's allocations, a tenth of the time here)
+    store = np.empty(N * _stored_doubles(n, m))
     status, k, out = _run(t, z, np.ascontiguousarray(problem.x0, dtype=float),
                           np.ascontiguousarray(problem.P0, dtype=float), np.ascontiguousarray(np.diag(model.Q)),
-                          np.ascontiguousarray(np.diag(model.R)), wrapped, int(model.substeps), dt_nominal, km)
+                          np.ascontiguousarray(np.diag(model.R)), wrapped, int(model.substeps), dt_nominal, km, store)
+    del store
     if status:
         raise FilterError(_MESSAGES[status].format(t=t[k]))
     xf, vf, innov, dvar, used, nis, logdet, xs, vs = out

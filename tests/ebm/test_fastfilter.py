@@ -277,7 +277,7 @@ def test_stored_bytes_per_sample_is_what_the_kernel_allocates(campaign):
     N, m = problem.z.shape
     status, _, kept, stored = fastfilter._forward(
         problem.t, problem.z, problem.x0, problem.P0, np.diag(problem.model.Q).copy(), np.diag(problem.model.R).copy(),
-        np.asarray(problem.model.wrapped), 2, 0.05, km)
+        np.asarray(problem.model.wrapped), 2, 0.05, km, np.empty(N * fastfilter._stored_doubles(problem.layout.n, m)))
     assert status == 0
     total = sum(a.nbytes for a in kept) + sum(a.nbytes for a in stored)
     assert total == N * fastfilter.stored_bytes_per_sample(problem.layout.n, m)
