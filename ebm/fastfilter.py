@@ -83,7 +83,7 @@ from .smoother import SmootherResult
 from .states import GM_QUANTITIES, S as _S, StateLayout
 
 try:  # numba is a dependency; without it every model runs the reference
-    from numba import njit
+    from numba import njit, types
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only where numba is missing
@@ -99,13 +99,29 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 _JIT = dict(cache=True, fastmath={"contract", "reassoc"})
 
 
-def _jit(fn):
+def _jit(fn, **options):
     """``numba.njit`` with the options of ``_JIT``; without the disk cache where numba finds no writable
     place for it (it then compiles once per process)."""
     try:
-        return njit(**_JIT)(fn)
+        return njit(**_JIT, **options)(fn)
     except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-        return njit(**{**_JIT, "cache": False})(fn)
+        return njit(**{**_JIT, "cache": False}, **options)(fn)
+
+
+def _core(fn):
+    """:func:`_jit` without numba's reference counting (``_nrt=False``), for the numerical core: functions
+    that allocate nothing and return no array, so that their array arguments and the views they take stay
+    owned by the caller.  With it, each call and each view took an atomic increment and decrement, 12 % of
+    the run's time (``benchmarks/bench_estimation.py``)."""
+    return _jit(fn, _nrt=False)
+
+
+if HAVE_NUMBA:
+    #: numba's own BLAS entry (what its ``np.dot`` calls; resolved by name, so cached code finds it):
+    #: ``numba_xxgemm(kind, transa, transb, m, n, k, *alpha, A, lda, B, ldb, *beta, C, ldc)``, column-major
+    _xxgemm = types.ExternalFunction("numba_xxgemm", types.intc(
+        types.char, types.char, types.char, types.intp, types.intp, types.intp, types.voidptr, types.voidptr,
+        types.intp, types.voidptr, types.intp, types.voidptr, types.voidptr, types.intp))
 
 
 __all__ = ["unsupported_reason", "filter_and_smooth", "kernel_model", "evaluate_model", "stored_bytes_per_sample",
@@ -165,7 +181,33 @@ class KernelModel(NamedTuple):
 # the model: f, F_KK, h, H for one state (Eqs. 2-18, 21, 24)
 
 
-@_jit
+@_core
+def _gemm(A, ta, B, tb, C, ab):
+    """``C = op(A) op(B)`` by BLAS dgemm, ``op`` the transpose where ``ta`` (``tb``) is true.  A, B and C
+    are C-contiguous (whole arrays, row slices or reshaped buffers); ``ab`` holds alpha = 1, beta = 0."""
+    m, n = C.shape
+    k = A.shape[0] if ta else A.shape[1]
+    if m == 0 or n == 0:
+        return
+    if k == 0:
+        for i in range(m):
+            for j in range(n):
+                C[i, j] = 0.0
+        return
+    # row-major C = op(A) op(B) is column-major C^T = op(B)^T op(A)^T, each array its own transpose there
+    _xxgemm(100, 84 if tb else 78, 84 if ta else 78, n, m, k, ab[0:].ctypes, B.ctypes, B.shape[1], A.ctypes,
+            A.shape[1], ab[1:].ctypes, C.ctypes, n)  # 100 'd', 84 'T', 78 'N'
+
+
+@_core
+def _copy2(src, dst):
+    """``dst[:, :] = src`` for 2-D arrays of one shape that do not overlap."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@_core
 def _f(x, km, out):
     """``out = f(x)``: Eq. (2) kinetics, (3) quaternion kinematics, (5) altitude, (6b) Gauss-Markov
     shifts, (7) zero for the calibrations."""
@@ -178,7 +220,8 @@ def _f(x, km, out):
     c13 = 2.0 * (q1 * q3 - q0 * q2)
     c23 = 2.0 * (q2 * q3 + q0 * q1)
     c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-    out[:] = 0.0
+    for i in range(out.size):
+        out[i] = 0.0
     out[_IU] = r * v - q * w + g * c13 + X  # Eq. (2)
     out[_IV] = p * w - r * u + g * c23 + Y
     out[_IW] = q * u - p * v + g * c33 + Z
@@ -199,13 +242,13 @@ def _f(x, km, out):
             out[o + i] = s
 
 
-@_jit
+@_core
 def _jacobian_kk(x, km, F):
     """``F = F_KK(x)``, the state-dependent block of Eq. (21) (dynamics._jacobian_one)."""
     C1, C2, C5, C6, C8, C9, g = km.cst[0], km.cst[1], km.cst[3], km.cst[4], km.cst[5], km.cst[6], km.cst[8]
     u, v, w, p, q, r = x[_IU], x[_IV], x[_IW], x[_IP], x[_IQ], x[_IR]
     q0, q1, q2, q3 = x[_IQ0], x[_IQ1], x[_IQ2], x[_IQ3]
-    F[:, :] = km.FKK0
+    _copy2(km.FKK0, F)
     F[_IU, _IV], F[_IU, _IW], F[_IU, _IQ], F[_IU, _IR] = r, -q, -w, v
     F[_IV, _IU], F[_IV, _IW], F[_IV, _IP], F[_IV, _IR] = -r, p, w, -u
     F[_IW, _IU], F[_IW, _IV], F[_IW, _IP], F[_IW, _IQ] = q, -p, -v, u
@@ -240,7 +283,7 @@ def _jacobian_kk(x, km, F):
     F[_IZPOS, _IW] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
 
 
-@_jit
+@_core
 def _rate_cross_jacobian(rx, ry, rz, M):
     """``M = d(omega x r)/d(omega) = -[r]x`` (Eq. 13)."""
     M[0, 0], M[0, 1], M[0, 2] = 0.0, rz, -ry
@@ -248,20 +291,24 @@ def _rate_cross_jacobian(rx, ry, rz, M):
     M[2, 0], M[2, 1], M[2, 2] = ry, -rx, 0.0
 
 
-@_jit
-def _measure(x, km, y, H):
-    """``y = h(x)`` (Eqs. 8-18 and the attitude reference) and ``H = dh/dx`` (Eq. 24), dense (m, n)."""
+@_core
+def _measure(x, km, y, H, scratch):
+    """``y = h(x)`` (Eqs. 8-18 and the attitude reference) and ``H = dh/dx`` (Eq. 24), dense (m, n);
+    ``scratch`` (30,)."""
     C1, C2, C4, C5, C6, C8, C9, C11 = (km.cst[0], km.cst[1], km.cst[2], km.cst[3], km.cst[4], km.cst[5],
                                        km.cst[6], km.cst[7])
     G = km.gyro
     u, v, w, p, q, r = x[_IU], x[_IV], x[_IW], x[_IP], x[_IQ], x[_IR]
     L, N = x[_IL], x[_IN]
     # Eq. (2): the angular accelerations and their Jacobian (rate columns p q r, then L M N)
-    wd = np.empty(3)
+    wd = scratch[:3]
     wd[0] = C1 * p * q + C2 * q * r + L + C4 * N + G[0, 0] * p + G[0, 1] * q + G[0, 2] * r
     wd[1] = C5 * p * r + C6 * (r * r - p * p) + x[_IM] + G[1, 0] * p + G[1, 1] * q + G[1, 2] * r
     wd[2] = C8 * p * q + C9 * q * r + C11 * L + N + G[2, 0] * p + G[2, 1] * q + G[2, 2] * r
-    J = np.zeros((3, 6))
+    J = scratch[3:21].reshape((3, 6))
+    for i in range(3):
+        for j in range(6):
+            J[i, j] = 0.0
     J[0, 0], J[0, 1], J[0, 2] = C1 * q, C1 * p + C2 * r, C2 * q
     J[1, 0], J[1, 2] = C5 * r - 2.0 * C6 * p, C5 * p + 2.0 * C6 * r
     J[2, 0], J[2, 1], J[2, 2] = C8 * q, C8 * p + C9 * r, C9 * q
@@ -271,10 +318,12 @@ def _measure(x, km, y, H):
     J[0, 3], J[0, 5] = 1.0, C4
     J[1, 4] = 1.0
     J[2, 3], J[2, 5] = C11, 1.0
-    Mr = np.empty((3, 3))
+    Mr = scratch[21:30].reshape((3, 3))
     q0, q1, q2, q3 = x[_IQ0], x[_IQ1], x[_IQ2], x[_IQ3]
     m = km.kind.size
-    H[:, :] = 0.0
+    for i in range(m):
+        for j in range(H.shape[1]):
+            H[i, j] = 0.0
     for i in range(m):
         kind = km.kind[i]
         rx, ry, rz = km.pos[i, 0], km.pos[i, 1], km.pos[i, 2]
@@ -372,7 +421,7 @@ def _measure(x, km, y, H):
 # small helpers
 
 
-@_jit
+@_core
 def _symmetrize(P):
     """``P <- (P + P^T) / 2``."""
     n = P.shape[0]
@@ -383,7 +432,7 @@ def _symmetrize(P):
             P[j, i] = s
 
 
-@_jit
+@_core
 def _finite_vector(x):
     """Whether every entry of x (n,) is finite (no early exit: the loop vectorises)."""
     ok = True
@@ -393,7 +442,7 @@ def _finite_vector(x):
     return ok
 
 
-@_jit
+@_core
 def _finite_matrix(P):
     """Whether every entry of P (n, n) is finite."""
     ok = True
@@ -409,7 +458,7 @@ def _finite_matrix(P):
 # array and the G block X_GG (18, 18); the G rows' K columns are zero
 
 
-@_jit
+@_core
 def _gm_product(A, B, C):
     """``C = A B`` for block-diagonal Gauss-Markov matrices, shape (6, 3, 3) (C must not alias)."""
     for b in range(_NGM):
@@ -421,7 +470,7 @@ def _gm_product(A, B, C):
                 C[b, i, j] = s
 
 
-@_jit
+@_core
 def _kg_times_gm_add(C, A, B):
     """``C += A B`` for A (11, 18) and a block-diagonal B (6, 3, 3) (C, A may be column slices)."""
     for b in range(_NGM):
@@ -434,18 +483,18 @@ def _kg_times_gm_add(C, A, B):
                         C[i, o + j] += a * B[b, k, j]
 
 
-@_jit
-def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk):
+@_core
+def _block_product(AK, Agg, BK, Bgg, CK, Cgg, akk, ab):
     """``C = A B`` for block upper-triangular A, B (K rows (11, 29), block-diagonal G blocks):
     ``C_K = A_KK B_K + [0 | A_KG B_GG]``, ``C_GG = A_GG B_GG`` (``akk`` is scratch (11, 11);
-    C must not alias A or B)."""
-    akk[:, :] = AK[:, :_NK]
-    np.dot(akk, BK, CK)
+    C must not alias A or B; ``ab`` as :func:`_gemm`'s)."""
+    _copy2(AK[:, :_NK], akk)
+    _gemm(akk, False, BK, False, CK, ab)
     _kg_times_gm_add(CK[:, _NK:], AK[:, _NK:], Bgg)
     _gm_product(Agg, Bgg, Cgg)
 
 
-@_jit
+@_core
 def _propagate_covariance(PK, SG, P, ws):
     """``P <- Phi P Phi^T`` for ``Phi = [[A, B, 0], [0, S_G, 0], [0, 0, I]]`` (``PK = [A | B]``) by blocks,
     symmetric (P symmetric on entry): with ``Y_K = PK P_D`` (the K rows of Phi P, D = K + G),
@@ -453,7 +502,7 @@ def _propagate_covariance(PK, SG, P, ws):
     ``P_GC = S_G P_GC``, P_CC unchanged; the lower blocks by symmetry."""
     n = P.shape[0]
     YK = ws.Y[:_NK]
-    np.dot(PK, P[:_G1], YK)
+    _gemm(PK, False, P[:_G1], False, YK, ws.ab)
     YG = ws.Y[_G0:_G1]  # S_G P_G, on the G and C columns
     for b in range(_NGM):
         o = _G0 + _GMO * b
@@ -467,7 +516,7 @@ def _propagate_covariance(PK, SG, P, ws):
     for i in range(_NK):
         for j in range(_G1):
             YKD[i, j] = YK[i, j]
-    np.dot(YKD, PK.T, ws.akk)
+    _gemm(YKD, False, PK, True, ws.akk, ws.ab)
     for i in range(_NK):  # K x K
         for j in range(i + 1):
             v = 0.5 * (ws.akk[i, j] + ws.akk[j, i])
@@ -501,15 +550,15 @@ def _propagate_covariance(PK, SG, P, ws):
             P[j, i] = YG[i - _G0, j]
 
 
-@_jit
-def _congruence_phi(PK, SG, Lam, W, WDK, OUT):
+@_core
+def _congruence_phi(PK, SG, Lam, W, WDK, OUT, ab):
     """``Lambda <- Phi^T Lambda Phi`` (Eq. 32 over an interval) by blocks, symmetric: with
     ``W_D = Phi^T[D, :] Lambda = PK^T Lambda_K + [0; S_G^T Lambda_G]`` (D = K + G),
     ``Lambda_DD = W_DK PK + [0 | W_DG S_G]``, ``Lambda_DC = W_DC``, Lambda_CC unchanged.
     ``W`` (n, n), ``WDK`` (29, 11) and ``OUT`` (29, 29) are scratch."""
     n = Lam.shape[0]
     WD = W[:_G1]
-    np.dot(PK.T, Lam[:_NK], WD)
+    _gemm(PK, True, Lam[:_NK], False, WD, ab)
     for b in range(_NGM):
         o = _G0 + _GMO * b
         for k in range(_GMO):
@@ -521,7 +570,7 @@ def _congruence_phi(PK, SG, Lam, W, WDK, OUT):
     for i in range(_G1):
         for j in range(_NK):
             WDK[i, j] = WD[i, j]
-    np.dot(WDK, PK, OUT)
+    _gemm(WDK, False, PK, False, OUT, ab)
     for b in range(_NGM):
         o = _G0 + _GMO * b
         for j in range(_GMO):
@@ -540,7 +589,7 @@ def _congruence_phi(PK, SG, Lam, W, WDK, OUT):
             Lam[j, i] = WD[i, j]
 
 
-@_jit
+@_core
 def _add_phi_q_phit(P, PK, SG, q, w, v):
     """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
     is ``PK[:, l]`` on K, and for a Gauss-Markov state also its column of S_G's block on that block's
@@ -600,6 +649,7 @@ class _Step(NamedTuple):
     v: np.ndarray  # (29,)
     Y: np.ndarray  # (n, n)
     Yt: np.ndarray  # (n, n)
+    ab: np.ndarray  # (2,) alpha, beta of _gemm
 
 
 @_jit
@@ -610,10 +660,11 @@ def _new_step(n):
                  np.empty((4, _NGM, _GMO, _GMO)), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
                  np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
                  np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
-                 np.empty(gm), np.empty((_NK, _NK)), np.empty(nd), np.empty((n, n)), np.empty((n, n)))
+                 np.empty(gm), np.empty((_NK, _NK)), np.empty(nd), np.empty((n, n)), np.empty((n, n)),
+                 np.array([1.0, 0.0]))
 
 
-@_jit
+@_core
 def _set_gm_identity(A):
     for b in range(_NGM):
         for i in range(_GMO):
@@ -621,7 +672,7 @@ def _set_gm_identity(A):
                 A[b, i, j] = 1.0 if i == j else 0.0
 
 
-@_jit
+@_core
 def _rk4_step(x, P, h, km, q, ws):
     """One RK4 step of length h (ekf._rk4_step and the covariance update of ekf._propagate):
     x by Eq. (19), Phi by RK4 of Phi_dot = F Phi with the stages' Jacobians (Eq. 21),
@@ -630,7 +681,8 @@ def _rk4_step(x, P, h, km, q, ws):
     c = (0.0, 0.5 * h, 0.5 * h, h)
     for s in range(4):  # Eq. (19): the stages
         if s == 0:
-            ws.xs[0, :] = x
+            for i in range(n):
+                ws.xs[0, i] = x[i]
         else:
             for i in range(n):
                 ws.xs[s, i] = x[i] + c[s] * ws.ks[s - 1, i]
@@ -642,11 +694,12 @@ def _rk4_step(x, P, h, km, q, ws):
     for s in range(4):
         LK, Lgg = ws.LK[s], ws.Lgg[s]
         if s == 0:
-            LK[:, :_NK] = ws.Fs[0]
-            LK[:, _NK:] = km.FKG
-            Lgg[:, :, :] = km.FGG
+            _copy2(ws.Fs[0], LK[:, :_NK])
+            _copy2(km.FKG, LK[:, _NK:])
+            for b in range(_NGM):
+                _copy2(km.FGG[b], Lgg[b])
             continue
-        np.dot(ws.Fs[s], ws.LK[s - 1], LK)
+        _gemm(ws.Fs[s], False, ws.LK[s - 1], False, LK, ws.ab)
         _kg_times_gm_add(LK[:, _NK:], km.FKG, ws.Lgg[s - 1])
         for i in range(_NK):
             for j in range(_NK):
@@ -681,8 +734,8 @@ def _rk4_step(x, P, h, km, q, ws):
         for i in range(_GMO):
             for j in range(_GMO):
                 Mgg[b, i, j] = 0.25 * h * (km.FGG[b, i, j] + km.FGG[b, i, j])
-    _block_product(MK, Mgg, MK, Mgg, ws.M2K, ws.M2gg, ws.akk)  # M^2
-    _block_product(ws.M2K, ws.M2gg, MK, Mgg, ws.HK, ws.Hgg, ws.akk)  # M^3
+    _block_product(MK, Mgg, MK, Mgg, ws.M2K, ws.M2gg, ws.akk, ws.ab)  # M^2
+    _block_product(ws.M2K, ws.M2gg, MK, Mgg, ws.HK, ws.Hgg, ws.akk, ws.ab)  # M^3
     for i in range(_NK):
         for j in range(_G1):
             ws.HK[i, j] = MK[i, j] + 0.5 * ws.M2K[i, j] + ws.HK[i, j] / 6.0
@@ -711,20 +764,22 @@ class _Sandwich(NamedTuple):
     flat_MR: np.ndarray  # (r, n) and (n, r) scratch
     flat_TR: np.ndarray
     T: np.ndarray  # (n, n)
+    ab: np.ndarray  # (2,) alpha, beta of _gemm
 
 
 @_jit
 def _new_sandwich(n):
     return _Sandwich(np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n * n), np.empty(n * n),
-                     np.empty(n * n), np.empty((n, n)))
+                     np.empty(n * n), np.empty((n, n)), np.array([1.0, 0.0]))
 
 
-@_jit
+@_core
 def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
     """The rows of ``A = (I - K H)^T = I - H^T K^T`` that differ from the identity's, from K^T (m, n) and
     H on its pattern (m, 8) over the mu used channels ``idx``; returns their count r (A_R in sw)."""
     n, W = KTk.shape[1], hcol.shape[1]
-    sw.rpos[:] = -1
+    for j in range(n):
+        sw.rpos[j] = -1
     for a in range(mu):
         for c in range(W):
             col = hcol[idx[a], c]
@@ -737,8 +792,9 @@ def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
             sw.rlist[r] = j
             r += 1
     AR = sw.flat_AR[:r * n].reshape((r, n))
-    AR[:, :] = 0.0
     for j in range(r):
+        for b in range(n):
+            AR[j, b] = 0.0
         AR[j, sw.rlist[j]] = 1.0
     for a in range(mu):
         i = idx[a]
@@ -753,7 +809,7 @@ def _ikh_rows(hcol, Hk, KTk, idx, mu, sw):
     return r
 
 
-@_jit
+@_core
 def _at_m_a(r, sw, M, out):
     """``out = A^T M A = (I - K H) M (I - K H)^T`` with A the identity but in rows ``rlist[:r]`` (A_R):
     the explicit product, without the multiplications by unit rows (``out`` may be M)."""
@@ -766,7 +822,7 @@ def _at_m_a(r, sw, M, out):
         rj = sw.rlist[j]
         for b in range(n):
             MR[j, b] = M[rj, b]
-    np.dot(AR.T, MR, T)  # A^T M
+    _gemm(AR, True, MR, False, T, sw.ab)  # A^T M
     for i in range(n):
         if sw.rpos[i] < 0:
             for b in range(n):
@@ -774,14 +830,14 @@ def _at_m_a(r, sw, M, out):
     for i in range(n):
         for j in range(r):
             TR[i, j] = T[i, sw.rlist[j]]
-    np.dot(TR, AR, out)  # (A^T M) A
+    _gemm(TR, False, AR, False, out, sw.ab)  # (A^T M) A
     for i in range(n):
         for b in range(n):
             if sw.rpos[b] < 0:
                 out[i, b] += T[i, b]
 
 
-@_jit
+@_core
 def _a_m_at(r, sw, M, out):
     """``out = A M A^T = (I - K H)^T M (I - K H)`` with A the identity but in rows ``rlist[:r]`` (A_R)
     (``out`` may be M)."""
@@ -790,14 +846,14 @@ def _a_m_at(r, sw, M, out):
     MR = sw.flat_MR[:r * n].reshape((r, n))
     TR = sw.flat_TR[:r * n].reshape((n, r))
     T = sw.T
-    np.dot(AR, M, MR)  # the rows R of A M; the others are M's
-    T[:, :] = M
+    _gemm(AR, False, M, False, MR, sw.ab)  # the rows R of A M; the others are M's
+    _copy2(M, T)
     for j in range(r):
         rj = sw.rlist[j]
         for b in range(n):
             T[rj, b] = MR[j, b]
-    np.dot(T, AR.T, TR)  # the columns R of (A M) A^T; the others are (A M)'s
-    out[:, :] = T
+    _gemm(T, False, AR, True, TR, sw.ab)  # the columns R of (A M) A^T; the others are (A M)'s
+    _copy2(T, out)
     for i in range(n):
         for j in range(r):
             out[i, sw.rlist[j]] = TR[i, j]
@@ -824,6 +880,7 @@ class _Update(NamedTuple):
     flat_Ku: np.ndarray  # K^T
     flat_Eu: np.ndarray  # R K^T
     T: np.ndarray  # (n, n)
+    ms: np.ndarray  # (30,) scratch of _measure
 
 
 @_jit
@@ -831,10 +888,10 @@ def _new_update(n, m):
     return _Update(np.empty(m), np.empty((m, n)), np.empty((m, n)), np.empty((m, m)), np.empty(m, np.int64),
                    np.empty(m), np.empty(m), np.empty(m), np.empty(m * m), np.empty(m * m), np.empty(m * m),
                    np.empty(m * m), np.empty(m * n), np.empty(m * n), np.empty(m * n), np.empty(m * n),
-                   np.empty((n, n)))
+                   np.empty((n, n)), np.empty(30))
 
 
-@_jit
+@_core
 def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     """The measurement update at sample k (Eqs. 23-26, 29): x, P in place, and into ``out`` the
     innovation, D's diagonal, used mask, NIS and log det D, and for the smoother K^T, H on its
@@ -843,9 +900,11 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec = out
     n, m, W = x.size, zk.size, km.hcol.shape[1]
     y, H, UT, D, idx, dz, e, g = wu.y, wu.H, wu.UT, wu.D, wu.idx, wu.dz, wu.e, wu.g
-    _measure(x, km, y, H)
+    _measure(x, km, y, H, wu.ms)
     # U^T = H P along each row's column pattern; D = H P H^T + R over all channels (Eq. 29)
-    UT[:, :] = 0.0
+    for i in range(m):
+        for b in range(n):
+            UT[i, b] = 0.0
     for i in range(m):
         for a in range(W):
             col = km.hcol[i, a]
@@ -903,7 +962,9 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
             else:
                 Lc[a, b] = s / Lc[b, b]
                 Lc[b, a] = 0.0
-    Li[:, :] = 0.0
+    for a in range(mu):
+        for c in range(mu):
+            Li[a, c] = 0.0
     for c in range(mu):
         Li[c, c] = 1.0 / Lc[c, c]
         for a in range(c + 1, mu):
@@ -912,8 +973,8 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
                 s -= Lc[a, b] * Li[b, c]
             Li[a, c] = s / Lc[a, a]
     # Eq. (23): K^T = D_u^-1 (P H_u^T)^T = Lc^-T (Lc^-1 (P H_u^T)^T)
-    np.dot(Li, Uu, Wu)
-    np.dot(Li.T, Wu, Ku)
+    _gemm(Li, False, Uu, False, Wu, sw.ab)
+    _gemm(Li, True, Wu, False, Ku, sw.ab)
     # the whitened innovation e = Lc^-1 dz: NIS and log det D_u
     ld = 0.0
     nk = 0.0
@@ -946,7 +1007,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
     r = _ikh_rows(km.hcol, Hc[k], KT[k], idx, mu, sw)
     _at_m_a(r, sw, P, P)
     T = wu.T
-    np.dot(Ku.T, Eu, T)  # K R K^T
+    _gemm(Ku, True, Eu, False, T, sw.ab)  # K R K^T
     for i in range(n):
         for j in range(i + 1):
             v = 0.5 * ((P[i, j] + T[i, j]) + (P[j, i] + T[j, i]))
@@ -954,7 +1015,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
             P[j, i] = v
     _normalize_quaternion(x)  # Eq. (22)
     # and D_u^-1 and H^T D_u^-1 dz = H^T Lc^-T e
-    np.dot(Li.T, Li, Di)  # D_u^-1 = Lc^-T Lc^-1
+    _gemm(Li, True, Li, False, Di, sw.ab)  # D_u^-1 = Lc^-T Lc^-1
     for a in range(mu):
         s = 0.0
         for c in range(a, mu):
@@ -975,7 +1036,7 @@ def _update(x, P, zk, km, rdiag, wrapped, wu, sw, out, k):
 # the forward and backward passes
 
 
-@_jit
+@_core
 def _normalize_quaternion(x):
     """Eq. (22)."""
     s = math.sqrt(x[_IQ0] ** 2 + x[_IQ1] ** 2 + x[_IQ2] ** 2 + x[_IQ3] ** 2)
@@ -983,7 +1044,7 @@ def _normalize_quaternion(x):
         x[i] /= s
 
 
-@_jit
+@_core
 def _pack_lower(P, out):
     k = 0
     for i in range(P.shape[0]):
@@ -992,7 +1053,7 @@ def _pack_lower(P, out):
             k += 1
 
 
-@_jit
+@_core
 def _unpack_lower(packed, P):
     k = 0
     for i in range(P.shape[0]):
@@ -1079,7 +1140,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
                     ws.TK[:, :] = ws.PK
                     ws.Tgg[:, :, :] = ws.SG
                 else:
-                    _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk)
+                    _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk, ws.ab)
                     ws.TK[:, :] = ws.UK
                     ws.Tgg[:, :, :] = ws.Ugg
         if not (_finite_vector(x) and _finite_matrix(P)):
@@ -1132,7 +1193,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             xs[k, i] = xf[k, i] - s
         _normalize_quaternion(xs[k])
         # Eq. (36), the diagonal: P_k(+) - P_k(+) Lambda_k(+) P_k(+)
-        np.dot(P, Lam, T)
+        _gemm(P, False, Lam, False, T, sw.ab)
         for i in range(n):
             s = 0.0
             for j in range(n):
@@ -1173,8 +1234,8 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                     col = km.hcol[i, c]
                     if col >= 0:
                         HR[a, sw.rpos[col]] += Hc[k, i, c]
-            np.dot(DI, HR, ZR)
-            np.dot(HR.T, ZR, HDH)
+            _gemm(DI, False, HR, False, ZR, sw.ab)
+            _gemm(HR, True, ZR, False, HDH, sw.ab)
             for a in range(r):
                 ra = sw.rlist[a]
                 for c in range(r):
@@ -1198,7 +1259,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             for i in range(_C0, n):
                 tmp[i] = lam[i]
             lam[:] = tmp
-            _congruence_phi(PK, SG, Lam, Wk, WDK, OUTD)
+            _congruence_phi(PK, SG, Lam, Wk, WDK, OUTD, sw.ab)
 
 
 # =================================================================================================
@@ -1293,7 +1354,7 @@ def _evaluate(x, km):
     m = km.kind.size
     y = np.empty(m)
     H = np.empty((m, n))
-    _measure(x, km, y, H)
+    _measure(x, km, y, H, np.empty(30))
     return fx, F, y, H
 
 
