@@ -593,7 +593,8 @@ def _congruence_phi(PK, SG, Lam, W, WDK, OUT, ab):
 def _add_phi_q_phit(P, PK, SG, q, w, v):
     """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
     is ``PK[:, l]`` on K, and for a Gauss-Markov state also its column of S_G's block on that block's
-    three rows; a calibration's is its unit vector.  ``v`` is scratch (29,)."""
+    three rows; a calibration's is its unit vector.  Each term is added to both triangles alike, so
+    that a symmetric P stays exactly symmetric.  ``v`` is scratch (29,)."""
     for l in range(_G1):
         s = w * q[l]
         if s == 0.0:
@@ -604,22 +605,27 @@ def _add_phi_q_phit(P, PK, SG, q, w, v):
             for a in range(_NK):
                 ca = s * v[a]
                 if ca != 0.0:
-                    for c in range(_NK):
-                        P[a, c] += ca * v[c]
+                    for c in range(a):
+                        d = ca * v[c]
+                        P[a, c] += d
+                        P[c, a] += d
+                    P[a, a] += ca * v[a]
             continue
         b, j = (l - _G0) // _GMO, (l - _G0) % _GMO
         o = _G0 + _GMO * b
         for i in range(_GMO):
             v[_NK + i] = SG[b, i, j]
-        for a in range(_NK + _GMO):
+        for a in range(_NK + _GMO):  # the K rows, then the block's three: row a of v is state ``row``
             ca = s * v[a]
             if ca == 0.0:
                 continue
             row = a if a < _NK else o + a - _NK
-            for c in range(_NK):
-                P[row, c] += ca * v[c]
-            for c in range(_GMO):
-                P[row, o + c] += ca * v[_NK + c]
+            for c in range(a):
+                col = c if c < _NK else o + c - _NK
+                d = ca * v[c]
+                P[row, col] += d
+                P[col, row] += d
+            P[row, row] += ca * v[a]
     for l in range(_C0, q.size):
         P[l, l] += w * q[l]
 
@@ -751,7 +757,7 @@ def _rk4_step(x, P, h, km, q, ws):
     _add_phi_q_phit(P, ws.HK, ws.Hgg, q, 4.0 * h / 6.0, ws.v)
     for i in range(n):
         P[i, i] += (h / 6.0) * q[i]
-    _symmetrize(P)
+    # symmetric as it stands: _propagate_covariance writes both triangles alike, and so do the noise terms
 
 
 class _Sandwich(NamedTuple):
@@ -838,25 +844,22 @@ def _at_m_a(r, sw, M, out):
 
 
 @_core
-def _a_m_at(r, sw, M, out):
-    """``out = A M A^T = (I - K H)^T M (I - K H)`` with A the identity but in rows ``rlist[:r]`` (A_R)
-    (``out`` may be M)."""
+def _a_m_at(r, sw, M):
+    """``M <- A M A^T = (I - K H)^T M (I - K H)`` with A the identity but in rows ``rlist[:r]`` (A_R),
+    in place."""
     n = M.shape[0]
     AR = sw.flat_AR[:r * n].reshape((r, n))
     MR = sw.flat_MR[:r * n].reshape((r, n))
     TR = sw.flat_TR[:r * n].reshape((n, r))
-    T = sw.T
     _gemm(AR, False, M, False, MR, sw.ab)  # the rows R of A M; the others are M's
-    _copy2(M, T)
     for j in range(r):
         rj = sw.rlist[j]
         for b in range(n):
-            T[rj, b] = MR[j, b]
-    _gemm(T, False, AR, True, TR, sw.ab)  # the columns R of (A M) A^T; the others are (A M)'s
-    _copy2(T, out)
+            M[rj, b] = MR[j, b]
+    _gemm(M, False, AR, True, TR, sw.ab)  # the columns R of (A M) A^T; the others are (A M)'s
     for i in range(n):
         for j in range(r):
-            out[i, sw.rlist[j]] = TR[i, j]
+            M[i, sw.rlist[j]] = TR[i, j]
 
 
 class _Update(NamedTuple):
@@ -1147,10 +1150,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
             return 2, k, result, stored
         PhK[k] = ws.TK
         PhS[k] = ws.Tgg
-        KT[k] = 0.0  # written where channels are used (store is not zeroed: its pages are touched here first)
-        Hc[k] = 0.0
-        Dinv[k] = 0.0
-        cvec[k] = 0.0
+        cvec[k] = 0.0  # accumulated; of KT, Hc and Dinv the backward pass reads only what _update writes
         if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
         if not (_finite_vector(x) and _finite_matrix(P)):
@@ -1219,7 +1219,7 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             for i in range(n):
                 lam[i] = tmp[i] - cvec[k, i]
             # Eq. (34): Lambda(-) = (I - K H)^T Lambda(+) (I - K H) + H^T D^-1 H
-            _a_m_at(r, sw, Lam, Lam)
+            _a_m_at(r, sw, Lam)
             # + H^T D^-1 H, on the measured states: H_R (mu, r) dense, H_R^T (D_u^-1 H_R)
             HR = flat_HR[:mu * r].reshape((mu, r))
             DI = flat_DI[:mu * mu].reshape((mu, mu))
