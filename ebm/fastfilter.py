@@ -593,39 +593,36 @@ def _congruence_phi(PK, SG, Lam, W, WDK, OUT, ab):
 def _add_phi_q_phit(P, PK, SG, q, w, v):
     """``P += w Phi diag(q) Phi^T``: one rank-one term per state with process noise.  Column l of Phi
     is ``PK[:, l]`` on K, and for a Gauss-Markov state also its column of S_G's block on that block's
-    three rows; a calibration's is its unit vector.  Each term is added to both triangles alike, so
-    that a symmetric P stays exactly symmetric.  ``v`` is scratch (29,)."""
+    three rows; a calibration's is its unit vector.  Each term is ``u u^T`` with ``u = sqrt(w q_l)
+    Phi[:, l]``, whose entries ``u_a u_c`` are the same products on both sides of the diagonal: a
+    symmetric P stays exactly symmetric.  ``v`` is scratch (29,)."""
     for l in range(_G1):
         s = w * q[l]
         if s == 0.0:
             continue
+        s = math.sqrt(s)
         for a in range(_NK):
-            v[a] = PK[a, l]
+            v[a] = s * PK[a, l]
         if l < _G0:  # a kinematic state: K x K only
             for a in range(_NK):
-                ca = s * v[a]
-                if ca != 0.0:
-                    for c in range(a):
-                        d = ca * v[c]
-                        P[a, c] += d
-                        P[c, a] += d
-                    P[a, a] += ca * v[a]
+                ua = v[a]
+                if ua != 0.0:
+                    for c in range(_NK):
+                        P[a, c] += ua * v[c]
             continue
         b, j = (l - _G0) // _GMO, (l - _G0) % _GMO
         o = _G0 + _GMO * b
         for i in range(_GMO):
-            v[_NK + i] = SG[b, i, j]
+            v[_NK + i] = s * SG[b, i, j]
         for a in range(_NK + _GMO):  # the K rows, then the block's three: row a of v is state ``row``
-            ca = s * v[a]
-            if ca == 0.0:
+            ua = v[a]
+            if ua == 0.0:
                 continue
             row = a if a < _NK else o + a - _NK
-            for c in range(a):
-                col = c if c < _NK else o + c - _NK
-                d = ca * v[c]
-                P[row, col] += d
-                P[col, row] += d
-            P[row, row] += ca * v[a]
+            for c in range(_NK):
+                P[row, c] += ua * v[c]
+            for c in range(_GMO):
+                P[row, o + c] += ua * v[_NK + c]
     for l in range(_C0, q.size):
         P[l, l] += w * q[l]
 
