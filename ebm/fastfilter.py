@@ -627,6 +627,11 @@ def _add_phi_q_phit(P, PK, SG, q, w, v):
         P[l, l] += w * q[l]
 
 
+#: at most this many RK4 substeps of one interval are propagated together (:func:`_propagate_interval`);
+#: more (after a gap in the data) go one by one
+_MERGED = 4
+
+
 class _Step(NamedTuple):
     """Work arrays of the propagation (allocated once per run): K rows (11, 29), block-diagonal
     Gauss-Markov blocks (6, 3, 3)."""
@@ -653,6 +658,13 @@ class _Step(NamedTuple):
     Y: np.ndarray  # (n, n)
     Yt: np.ndarray  # (n, n)
     ab: np.ndarray  # (2,) alpha, beta of _gemm
+    # the substeps of an interval propagated together (_propagate_interval), at most _MERGED of them:
+    PhiK: np.ndarray  # (_MERGED, 11, 29) Phi_j, K rows
+    Phigg: np.ndarray  # (_MERGED, 6, 3, 3)
+    HalfK: np.ndarray  # Phi_j(h, h/2), the midpoint transitions
+    Halfgg: np.ndarray
+    PsiK: np.ndarray  # Psi_j = Phi_{s-1} ... Phi_j, from substep j to the interval's end
+    Psigg: np.ndarray
 
 
 @_jit
@@ -664,7 +676,9 @@ def _new_step(n):
                  np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
                  np.empty(gm), np.empty((_NK, nd)), np.empty(gm), np.empty((_NK, nd)),
                  np.empty(gm), np.empty((_NK, _NK)), np.empty(nd), np.empty((n, n)), np.empty((n, n)),
-                 np.array([1.0, 0.0]))
+                 np.array([1.0, 0.0]), np.empty((_MERGED, _NK, nd)), np.empty((_MERGED,) + gm),
+                 np.empty((_MERGED, _NK, nd)), np.empty((_MERGED,) + gm), np.empty((_MERGED, _NK, nd)),
+                 np.empty((_MERGED,) + gm))
 
 
 @_core
@@ -680,6 +694,62 @@ def _rk4_step(x, P, h, km, q, ws):
     """One RK4 step of length h (ekf._rk4_step and the covariance update of ekf._propagate):
     x by Eq. (19), Phi by RK4 of Phi_dot = F Phi with the stages' Jacobians (Eq. 21),
     ``P <- Phi P Phi^T + Q_d`` with ``Q_d`` by Simpson's rule (Eq. 20).  Leaves Phi in ws.PK, ws.SG."""
+    _rk4_transition(x, h, km, ws)
+    n = x.size
+    # Eq. (20): P <- Phi P Phi^T + h/6 (Phi Q Phi^T + 4 Phi_half Q Phi_half^T + Q)
+    _propagate_covariance(ws.PK, ws.SG, P, ws)
+    _add_phi_q_phit(P, ws.PK, ws.SG, q, h / 6.0, ws.v)
+    _add_phi_q_phit(P, ws.HK, ws.Hgg, q, 4.0 * h / 6.0, ws.v)
+    for i in range(n):
+        P[i, i] += (h / 6.0) * q[i]
+    # symmetric as it stands: _propagate_covariance writes both triangles alike, and so do the noise terms
+
+
+@_core
+def _propagate_interval(x, P, h, steps, km, q, ws):
+    """``steps`` (2 to _MERGED) RK4 steps of length h, as that many :func:`_rk4_step` but with one
+    covariance propagation: with Phi_j the transition of step j (0-based), ``Psi_j = Phi_{s-1} ...
+    Phi_j`` (``Psi_s = I``) and ``T = Psi_0`` the interval's, Eq. (20) applied step by step is
+
+        P <- T P T^T + sum_j Psi_{j+1} Q_d,j Psi_{j+1}^T
+           = T P T^T + h/6 (T Q T^T + 2 sum_{0<j<s} Psi_j Q Psi_j^T + Q + 4 sum_j (Psi_{j+1} Phi_half,j) Q (.)^T),
+
+    since ``Psi_{j+1} Phi_j = Psi_j``.  Leaves T in ws.TK, ws.Tgg."""
+    n = x.size
+    for j in range(steps):
+        _rk4_transition(x, h, km, ws)
+        _copy2(ws.PK, ws.PhiK[j])
+        _copy2(ws.HK, ws.HalfK[j])
+        for b in range(_NGM):
+            _copy2(ws.SG[b], ws.Phigg[j, b])
+            _copy2(ws.Hgg[b], ws.Halfgg[j, b])
+    last = steps - 1
+    _copy2(ws.PhiK[last], ws.PsiK[last])  # Psi_{s-1} = Phi_{s-1}
+    for b in range(_NGM):
+        _copy2(ws.Phigg[last, b], ws.Psigg[last, b])
+    for j in range(last - 1, -1, -1):  # Psi_j = Psi_{j+1} Phi_j
+        _block_product(ws.PsiK[j + 1], ws.Psigg[j + 1], ws.PhiK[j], ws.Phigg[j], ws.PsiK[j], ws.Psigg[j], ws.akk,
+                       ws.ab)
+    _propagate_covariance(ws.PsiK[0], ws.Psigg[0], P, ws)
+    _add_phi_q_phit(P, ws.PsiK[0], ws.Psigg[0], q, h / 6.0, ws.v)
+    for j in range(1, steps):
+        _add_phi_q_phit(P, ws.PsiK[j], ws.Psigg[j], q, 2.0 * h / 6.0, ws.v)
+    for j in range(last):
+        _block_product(ws.PsiK[j + 1], ws.Psigg[j + 1], ws.HalfK[j], ws.Halfgg[j], ws.UK, ws.Ugg, ws.akk, ws.ab)
+        _add_phi_q_phit(P, ws.UK, ws.Ugg, q, 4.0 * h / 6.0, ws.v)
+    _add_phi_q_phit(P, ws.HalfK[last], ws.Halfgg[last], q, 4.0 * h / 6.0, ws.v)
+    for i in range(n):
+        P[i, i] += (h / 6.0) * q[i]
+    _copy2(ws.PsiK[0], ws.TK)
+    for b in range(_NGM):
+        _copy2(ws.Psigg[0, b], ws.Tgg[b])
+
+
+@_core
+def _rk4_transition(x, h, km, ws):
+    """The state and transition of one RK4 step of length h: x by Eq. (19), Phi by RK4 of
+    ``Phi_dot = F Phi`` with the stages' Jacobians (Eq. 21) into ws.PK, ws.SG, and the midpoint
+    transition ``Phi(h, h/2)`` of Simpson's rule (Eq. 20) into ws.HK, ws.Hgg."""
     n = x.size
     c = (0.0, 0.5 * h, 0.5 * h, h)
     for s in range(4):  # Eq. (19): the stages
@@ -748,13 +818,6 @@ def _rk4_step(x, P, h, km, q, ws):
             for j in range(_GMO):
                 ws.Hgg[b, i, j] = Mgg[b, i, j] + 0.5 * ws.M2gg[b, i, j] + ws.Hgg[b, i, j] / 6.0
             ws.Hgg[b, i, i] += 1.0
-    # Eq. (20): P <- Phi P Phi^T + h/6 (Phi Q Phi^T + 4 Phi_half Q Phi_half^T + Q), symmetrised
-    _propagate_covariance(PK, SG, P, ws)
-    _add_phi_q_phit(P, PK, SG, q, h / 6.0, ws.v)
-    _add_phi_q_phit(P, ws.HK, ws.Hgg, q, 4.0 * h / 6.0, ws.v)
-    for i in range(n):
-        P[i, i] += (h / 6.0) * q[i]
-    # symmetric as it stands: _propagate_covariance writes both triangles alike, and so do the noise terms
 
 
 class _Sandwich(NamedTuple):
@@ -1134,15 +1197,18 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
             dt = t[k] - t[k - 1]
             steps = max(substeps, int(math.ceil(substeps * dt / dt_nominal - 1e-9)))
             h = dt / steps
-            for step in range(steps):
-                _rk4_step(x, P, h, km, q, ws)
-                if step == 0:
-                    ws.TK[:, :] = ws.PK
-                    ws.Tgg[:, :, :] = ws.SG
-                else:
-                    _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk, ws.ab)
-                    ws.TK[:, :] = ws.UK
-                    ws.Tgg[:, :, :] = ws.Ugg
+            if 1 < steps <= _MERGED:  # the usual interval: its steps' covariance propagated at once
+                _propagate_interval(x, P, h, steps, km, q, ws)
+            else:  # one step, or many after a gap: one by one
+                for step in range(steps):
+                    _rk4_step(x, P, h, km, q, ws)
+                    if step == 0:
+                        ws.TK[:, :] = ws.PK
+                        ws.Tgg[:, :, :] = ws.SG
+                    else:
+                        _block_product(ws.PK, ws.SG, ws.TK, ws.Tgg, ws.UK, ws.Ugg, ws.akk, ws.ab)
+                        ws.TK[:, :] = ws.UK
+                        ws.Tgg[:, :, :] = ws.Ugg
         if not (_finite_vector(x) and _finite_matrix(P)):
             return 2, k, result, stored
         PhK[k] = ws.TK

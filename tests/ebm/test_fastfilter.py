@@ -142,6 +142,16 @@ def test_tuning_variants_and_a_dropped_channel(campaign):
     assert_equal_to_reference(dropped)
 
 
+@pytest.mark.parametrize("substeps", [1, fastfilter._MERGED, fastfilter._MERGED + 1])
+def test_one_step_per_interval_and_the_most_propagated_together(campaign, substeps):
+    """The kernel propagates the covariance once over an interval of up to ``_MERGED`` (4) RK4 steps (the
+    default two, the three above) and step by step otherwise: one step, the most at once, and one more
+    (one by one, as after a gap) equal the reference, which goes step by step always."""
+    problem = _problem(campaign.maneuvers[5].log, campaign.aircraft, rk4_substeps=substeps)
+    assert problem.model.substeps == substeps
+    assert_equal_to_reference(problem)
+
+
 def _changed_aircraft(ac):
     I = ac.inertia
     s = ac.sensors
