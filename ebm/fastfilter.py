@@ -694,7 +694,7 @@ def _rk4_step(x, P, h, km, q, ws):
     """One RK4 step of length h (ekf._rk4_step and the covariance update of ekf._propagate):
     x by Eq. (19), Phi by RK4 of Phi_dot = F Phi with the stages' Jacobians (Eq. 21),
     ``P <- Phi P Phi^T + Q_d`` with ``Q_d`` by Simpson's rule (Eq. 20).  Leaves Phi in ws.PK, ws.SG."""
-    _rk4_transition(x, h, km, ws)
+    _rk4_transition(x, h, km, ws, ws.PK, ws.SG, ws.HK, ws.Hgg)
     n = x.size
     # Eq. (20): P <- Phi P Phi^T + h/6 (Phi Q Phi^T + 4 Phi_half Q Phi_half^T + Q)
     _propagate_covariance(ws.PK, ws.SG, P, ws)
@@ -714,15 +714,10 @@ def _propagate_interval(x, P, h, steps, km, q, ws):
         P <- T P T^T + sum_j Psi_{j+1} Q_d,j Psi_{j+1}^T
            = T P T^T + h/6 (T Q T^T + 2 sum_{0<j<s} Psi_j Q Psi_j^T + Q + 4 sum_j (Psi_{j+1} Phi_half,j) Q (.)^T),
 
-    since ``Psi_{j+1} Phi_j = Psi_j``.  Leaves T in ws.TK, ws.Tgg."""
+    since ``Psi_{j+1} Phi_j = Psi_j``.  Leaves T in ws.PsiK[0], ws.Psigg[0]."""
     n = x.size
     for j in range(steps):
-        _rk4_transition(x, h, km, ws)
-        _copy2(ws.PK, ws.PhiK[j])
-        _copy2(ws.HK, ws.HalfK[j])
-        for b in range(_NGM):
-            _copy2(ws.SG[b], ws.Phigg[j, b])
-            _copy2(ws.Hgg[b], ws.Halfgg[j, b])
+        _rk4_transition(x, h, km, ws, ws.PhiK[j], ws.Phigg[j], ws.HalfK[j], ws.Halfgg[j])
     last = steps - 1
     _copy2(ws.PhiK[last], ws.PsiK[last])  # Psi_{s-1} = Phi_{s-1}
     for b in range(_NGM):
@@ -740,16 +735,13 @@ def _propagate_interval(x, P, h, steps, km, q, ws):
     _add_phi_q_phit(P, ws.HalfK[last], ws.Halfgg[last], q, 4.0 * h / 6.0, ws.v)
     for i in range(n):
         P[i, i] += (h / 6.0) * q[i]
-    _copy2(ws.PsiK[0], ws.TK)
-    for b in range(_NGM):
-        _copy2(ws.Psigg[0, b], ws.Tgg[b])
 
 
 @_core
-def _rk4_transition(x, h, km, ws):
+def _rk4_transition(x, h, km, ws, PK, SG, HK, Hgg):
     """The state and transition of one RK4 step of length h: x by Eq. (19), Phi by RK4 of
-    ``Phi_dot = F Phi`` with the stages' Jacobians (Eq. 21) into ws.PK, ws.SG, and the midpoint
-    transition ``Phi(h, h/2)`` of Simpson's rule (Eq. 20) into ws.HK, ws.Hgg."""
+    ``Phi_dot = F Phi`` with the stages' Jacobians (Eq. 21) into PK, SG (K rows, G blocks), and the
+    midpoint transition ``Phi(h, h/2)`` of Simpson's rule (Eq. 20) into HK, Hgg."""
     n = x.size
     c = (0.0, 0.5 * h, 0.5 * h, h)
     for s in range(4):  # Eq. (19): the stages
@@ -785,7 +777,6 @@ def _rk4_transition(x, h, km, ws):
                 for j in range(_GMO):
                     Lgg[b, i, j] = km.FGG[b, i, j] + c[s] * Lgg[b, i, j]
     # Phi = I + h/6 (L1 + 2 L2 + 2 L3 + L4)
-    PK, SG = ws.PK, ws.SG
     for i in range(_NK):
         for j in range(_G1):
             PK[i, j] = (h / 6.0) * (ws.LK[0, i, j] + 2.0 * ws.LK[1, i, j] + 2.0 * ws.LK[2, i, j] + ws.LK[3, i, j])
@@ -808,16 +799,16 @@ def _rk4_transition(x, h, km, ws):
             for j in range(_GMO):
                 Mgg[b, i, j] = 0.25 * h * (km.FGG[b, i, j] + km.FGG[b, i, j])
     _block_product(MK, Mgg, MK, Mgg, ws.M2K, ws.M2gg, ws.akk, ws.ab)  # M^2
-    _block_product(ws.M2K, ws.M2gg, MK, Mgg, ws.HK, ws.Hgg, ws.akk, ws.ab)  # M^3
+    _block_product(ws.M2K, ws.M2gg, MK, Mgg, HK, Hgg, ws.akk, ws.ab)  # M^3
     for i in range(_NK):
         for j in range(_G1):
-            ws.HK[i, j] = MK[i, j] + 0.5 * ws.M2K[i, j] + ws.HK[i, j] / 6.0
-        ws.HK[i, i] += 1.0
+            HK[i, j] = MK[i, j] + 0.5 * ws.M2K[i, j] + HK[i, j] / 6.0
+        HK[i, i] += 1.0
     for b in range(_NGM):
         for i in range(_GMO):
             for j in range(_GMO):
-                ws.Hgg[b, i, j] = Mgg[b, i, j] + 0.5 * ws.M2gg[b, i, j] + ws.Hgg[b, i, j] / 6.0
-            ws.Hgg[b, i, i] += 1.0
+                Hgg[b, i, j] = Mgg[b, i, j] + 0.5 * ws.M2gg[b, i, j] + Hgg[b, i, j] / 6.0
+            Hgg[b, i, i] += 1.0
 
 
 class _Sandwich(NamedTuple):
@@ -1188,7 +1179,8 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     x = x0.copy()
     P = P0.copy()
     for k in range(N):
-        # propagation from t_{k-1}(+) to t_k(-) (Eqs. 19-21), Phi accumulated over the substeps in ws.TK, ws.Tgg
+        # propagation from t_{k-1}(+) to t_k(-) (Eqs. 19-21), the interval's Phi into PhK[k], PhS[k]
+        merged = False
         ws.TK[:, :] = 0.0
         for i in range(_NK):
             ws.TK[i, i] = 1.0
@@ -1199,6 +1191,7 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
             h = dt / steps
             if 1 < steps <= _MERGED:  # the usual interval: its steps' covariance propagated at once
                 _propagate_interval(x, P, h, steps, km, q, ws)
+                merged = True
             else:  # one step, or many after a gap: one by one
                 for step in range(steps):
                     _rk4_step(x, P, h, km, q, ws)
@@ -1211,8 +1204,8 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
                         ws.Tgg[:, :, :] = ws.Ugg
         if not (_finite_vector(x) and _finite_matrix(P)):
             return 2, k, result, stored
-        PhK[k] = ws.TK
-        PhS[k] = ws.Tgg
+        PhK[k] = ws.PsiK[0] if merged else ws.TK
+        PhS[k] = ws.Psigg[0] if merged else ws.Tgg
         cvec[k] = 0.0  # accumulated; of KT, Hc and Dinv the backward pass reads only what _update writes
         if not _update(x, P, z[k], km, rdiag, wrapped, wu, sw, update_out, k):
             return 3, k, result, stored
