@@ -93,10 +93,10 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
         return (lambda f: f) if not args or not callable(args[0]) else args[0]
 
 
-#: numba options of every kernel function: cached on disk; fused multiply-add and reassociated sums
-#: (rounding differences far below the 1e-9 the kernel is held to), never the no-NaN/no-inf flags
-#: (the filter checks for non-finite numbers)
-_JIT = dict(cache=True, fastmath={"contract", "reassoc"})
+#: numba options of every kernel function: cached on disk; fused multiply-add, reassociated sums,
+#: division by a reciprocal and no signed zeros (rounding differences far below the 1e-9 the kernel is
+#: held to), never the no-NaN/no-inf flags (the filter checks for non-finite numbers)
+_JIT = dict(cache=True, fastmath={"contract", "reassoc", "arcp", "nsz"})
 
 
 def _jit(fn, **options):
