@@ -8,8 +8,9 @@ synthetic maneuvers of the default Schweizer 2-32 campaign (``04-random-1``: all
 (a) ``ekf`` + ``mbf_smoother`` of one 25 s, 20 Hz maneuver of the 38-state model (501 samples), best of
     several runs: the reference (``ebm.ekf``, ``ebm.smoother``) and the compiled kernel
     (``ebm.fastfilter``, what ``estimate`` runs; its JIT compilation, or loading it from numba's cache,
-    is timed separately and excluded from the runs), how far the compiled estimates are from the
-    reference's, and ``estimate`` around it (model building, the health check);
+    is timed separately and excluded from the runs, as is the check that the model's callbacks agree
+    with the kernel, which ``estimate`` makes first), how far the compiled estimates are from the
+    reference's, and ``estimate`` around it (model building, the check, the health check);
 (b) the same filtering and smoothing done by the filterpy baseline (``filterpy_baseline.py``: filterpy's
     ExtendedKalmanFilter with ebm's model and discretisation, an RTS pass over the stored matrices), on
     the same data in the same process, with the ratios and how far its smoothed states are from ebm's;
@@ -68,7 +69,10 @@ def benchmark_maneuver(total_seconds: float = 25.0, seed: int = 0):
 def hour_log(seconds: float = 3600.0, rate_hz: float = 50.0, seed: int = 0):
     """``(maneuver, aircraft)``: one long log at ``rate_hz`` (default a 1-hour, 50 Hz log, 180,001 samples):
     the campaign's elevator pumping at a quarter of its amplitude, from 7,500 m (the glide and its
-    phugoid lose some 7 km in an hour; the altimeter's range is widened to hold it)."""
+    phugoid lose some 7 km in an hour; the altimeter's range is widened to hold it, and the ADC has 16
+    bits: with the campaign's 12, the widened altimeter's 2.9 m step would add 0.85 m of noise to the
+    1 m its aircraft file declares, and the health check would rightly find its innovations 1.3 times
+    too large)."""
     from dataclasses import replace
 
     from ebm.atmosphere import density
@@ -87,7 +91,8 @@ def hour_log(seconds: float = 3600.0, rate_hz: float = 50.0, seed: int = 0):
     prog = replace(prog, name="hour-glide", h0=h0, V_trim=prog.V_trim * same_qbar,
                    perturbation=Schedule(prog.perturbation.t, 0.25 * np.asarray(prog.perturbation.values)))
     sim = SimConfig(rate_hz=2 * rate_hz if 2 * rate_hz >= 100 else 100.0)
-    sensors = SensorModel(sample_rate_hz=rate_hz, ranges={**DEFAULT_RANGES, "altimeter": (-2000.0, 10000.0)})
+    sensors = SensorModel(sample_rate_hz=rate_hz, quantization_bits=16,
+                          ranges={**DEFAULT_RANGES, "altimeter": (-2000.0, 10000.0)})
     c = simulate_campaign(aircraft, programs=[prog], seed=seed, sensors=sensors, sim=sim)
     return c.maneuvers[0].log, c.aircraft
 
@@ -119,12 +124,16 @@ def one_maneuver(repeats: int, baseline_repeats: int) -> dict:
     if reason is not None:
         raise RuntimeError(f"the compiled filter does not support the benchmark maneuver: {reason}")
     t_ebm, (fr, sm) = best_of(lambda: filter_and_smooth(problem), repeats)
-    t_fast, (ffr, fsm) = best_of(lambda: fastfilter.filter_and_smooth(problem), 10 * repeats)
+    # the filter and smoother; the check that the model's callbacks agree with the kernel's (what
+    # ``estimate`` asks before running the kernel) is timed apart
+    t_fast, (ffr, fsm) = best_of(lambda: fastfilter.filter_and_smooth(problem, check=False), 10 * repeats)
+    t_check, _ = best_of(lambda: fastfilter.unsupported_reason(problem), 10 * repeats)
     t_est, _ = best_of(lambda: estimate(m, aircraft), repeats)
     t_base, base = best_of(lambda: filterpy_smooth(problem), baseline_repeats)
     return {
         "maneuver": m.name, "samples": int(m.n), "states": int(problem.x0.size), "channels": len(problem.channels),
         "seconds_ekf_mbf": t_ebm, "seconds_compiled": t_fast, "seconds_compile": t_compile,
+        "seconds_model_check": t_check,
         "seconds_estimate": t_est, "seconds_filterpy": t_base,
         "speedup_vs_filterpy": t_base / t_ebm,
         "compiled_speedup_vs_reference": t_ebm / t_fast, "compiled_speedup_vs_filterpy": t_base / t_fast,
@@ -239,6 +248,7 @@ def table(results: dict) -> str:
         f"{a['compiled_speedup_vs_reference']:.1f}x the reference",
         f"      JIT warm-up (compile or cache load, excluded above) {a['seconds_compile']:.2f} s; "
         f"{a['compiled_bytes_per_sample']} bytes stored per sample",
+        f"      the model check before it (in estimate, excluded above) {1e3 * a['seconds_model_check']:.2f} ms",
         f"      vs reference: smoothed x {a['compiled_smoothed_difference_sigma']:.1e} sigma, "
         f"sigma {a['compiled_sigma_difference_relative']:.1e} relative at most",
         f"    ebm estimate (all of it)        {1e3 * a['seconds_estimate']:9.1f} ms",

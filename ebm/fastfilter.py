@@ -29,8 +29,13 @@ side as the 11 x 29 "K rows" of Phi, S_G as its six 3 x 3 blocks), the covarianc
 ``P <- Phi P Phi^T + Q_d`` (Eq. 20 in its exact form, as :mod:`ebm.ekf`) as two block
 left-multiplications, and ``Q_d`` (Simpson, as the reference) from the diagonal Q as rank-one terms
 on the few states with process noise (kinematic and ``*_ddot``; the calibrations, random constants,
-have none unless tuned so, and then a diagonal term).  H (Eq. 24) has at most eight non-zeros per
-channel (:data:`_H_WIDTH`): products with it run over a fixed per-channel column pattern.
+have none unless tuned so, and then a diagonal term).  The RK4 substeps of one sampling interval
+(two by default, up to :data:`_MERGED`) share one covariance propagation: with ``Psi_j`` the
+transition from substep j to the interval's end, the step-by-step recursion of Eq. (20) equals
+``P <- T P T^T + sum_j Psi_j Q_d,j Psi_j^T`` over the interval's transition T, and each substep's
+rank-one noise terms are carried by the columns of ``Psi_j`` (:func:`_propagate_interval`).
+H (Eq. 24) has at most eight non-zeros per channel (:data:`_H_WIDTH`): products with it run over a
+fixed per-channel column pattern.
 
 The update (Eqs. 23, 25, 26) takes ``U = P H^T`` along that pattern and the Cholesky factor of D:
 ``K^T = Lc^-T (Lc^-1 U^T)``.  The Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` and the adjoint
@@ -38,8 +43,10 @@ update ``(I - K H)^T Lambda (I - K H)`` (Eq. 34) multiply by the explicit ``I - 
 does (written out as ``P - K U^T - ...`` they cancel where an update shrinks a variance by orders of
 magnitude, after a data gap, and drift from the reference by 1e-10 there), but only by its rows
 that differ from the identity's: those of the states H measures (22 of 38 with the paper's
-sensors), so each sandwich costs 2 r n^2, not 2 n^3.  The dense products go to BLAS (numba's
-``np.dot``); everything else is written out in loops.
+sensors), so each sandwich costs 2 r n^2, not 2 n^3.  The dense products go to BLAS (dgemm through
+numba's own ``numba_xxgemm``, the entry its ``np.dot`` uses); everything else is written out in loops.
+The numerical core runs without numba's reference counting (:func:`_core`): only the two passes,
+which allocate, count references.
 
 Stored per sample
 -----------------
