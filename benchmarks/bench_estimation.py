@@ -146,7 +146,13 @@ def one_maneuver(repeats: int, baseline_repeats: int) -> dict:
 
 
 def campaign(n_maneuvers: int = 15) -> dict:
-    """(c): ``pipeline.run`` over the paper's 15 maneuvers, timed per stage."""
+    """(c): ``pipeline.run`` over the paper's 15 maneuvers, timed per stage, after a warm-up run of two
+    short maneuvers (numba compiles, or loads from its cache, the filter and the validation flight on
+    their first call in a process: timed apart, as ``seconds_warmup``)."""
+    warm = simulate_campaign(n_maneuvers=2, seed=1, maneuver_seconds=4.0, trim_seconds=2.0)
+    t0 = time.perf_counter()
+    run([m.log for m in warm.maneuvers], warm.aircraft)
+    warmup = time.perf_counter() - t0
     c = simulate_campaign(n_maneuvers=n_maneuvers, seed=0)
     logs = [m.log for m in c.maneuvers]
     stages: dict[str, float] = {}
@@ -163,7 +169,7 @@ def campaign(n_maneuvers: int = 15) -> dict:
     total = time.perf_counter() - t0
     progress(None, "", 0, 0)
     return {"maneuvers": n_maneuvers, "samples": int(sum(m.n for m in logs)), "seconds": total,
-            "seconds_per_stage": {k: round(v, 4) for k, v in stages.items()}}
+            "seconds_per_stage": {k: round(v, 4) for k, v in stages.items()}, "seconds_warmup": warmup}
 
 
 def growth_with_samples(multiples=(1, 2, 4, 8), repeats: int = 1) -> dict:
@@ -196,6 +202,11 @@ def one_hour() -> dict:
     t0 = time.perf_counter()
     m, aircraft = hour_log()
     simulated = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    problem = estimation_problem(m, aircraft)
+    fastfilter.filter_and_smooth(problem)  # the filter and smoother alone (with the model check)
+    kernel = time.perf_counter() - t0
+    del problem
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     tracemalloc.start()
     t0 = time.perf_counter()
@@ -205,7 +216,9 @@ def one_hour() -> dict:
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {"maneuver": m.name, "samples": int(m.n), "sample_rate_hz": 50.0, "seconds_simulating": simulated,
-            "seconds": seconds, "us_per_sample": 1e6 * seconds / m.n, "peak_bytes": int(peak),
+            "seconds": seconds, "us_per_sample": 1e6 * seconds / m.n,
+            "seconds_filter_smoother": kernel, "us_per_sample_filter_smoother": 1e6 * kernel / m.n,
+            "peak_bytes": int(peak),
             "peak_rss_bytes": int(rss), "peak_rss_bytes_before": int(rss_before),
             "diverged": bool(sh.health.diverged)}
 
@@ -262,7 +275,7 @@ def table(results: dict) -> str:
     if c:
         stages = ", ".join(f"{k} {v:.2f} s" for k, v in c["seconds_per_stage"].items())
         lines.append(f"(c) campaign of {c['maneuvers']} maneuvers ({c['samples']} samples): {c['seconds']:.2f} s "
-                     f"(target < 3 s): {stages}")
+                     f"(target < 3 s): {stages}; after a warm-up (JIT) of {c['seconds_warmup']:.2f} s")
     g = results.get("samples")
     if g:
         lines.append("(d) samples   compiled s  us/sample   reference s  us/sample   (e) peak MiB   bytes/sample")
@@ -275,7 +288,9 @@ def table(results: dict) -> str:
     h = results.get("hour")
     if h:
         lines.append(f"(e) {h['samples']} samples at {h['sample_rate_hz']:g} Hz ({h['samples'] / h['sample_rate_hz'] / 3600:.2f} h): "
-                     f"{h['seconds']:.1f} s, {h['us_per_sample']:.1f} us/sample; peak {h['peak_bytes'] / 2**30:.2f} GiB traced, "
+                     f"filter and smoother {h['seconds_filter_smoother']:.1f} s ({h['us_per_sample_filter_smoother']:.1f} "
+                     f"us/sample), estimate {h['seconds']:.1f} s ({h['us_per_sample']:.1f} us/sample); "
+                     f"peak {h['peak_bytes'] / 2**30:.2f} GiB traced, "
                      f"process peak {h['peak_rss_bytes'] / 2**30:.2f} GiB; filter {'DIVERGED' if h['diverged'] else 'healthy'}")
     n = results.get("maneuvers")
     if n:
