@@ -447,15 +447,25 @@ def _diagnose_and_report(result, out: Path, figures: bool, say, config, hypothes
 
 
 def _service_db():
-    from service.db import SchemaError, make_engine, make_sessionmaker, migrate
+    from pydantic import ValidationError
+    from sqlalchemy.exc import OperationalError
+
+    from service.db import SchemaError, database_label, make_engine, make_sessionmaker, migrate
     from service.settings import Settings
 
-    settings = Settings()
+    try:
+        settings = Settings()
+    except ValidationError as e:
+        raise _UsageError("; ".join(f"EBM_{'_'.join(map(str, err['loc'])).upper() or 'SETTINGS'}: {err['msg']}"
+                                    for err in e.errors())) from None
     engine = make_engine(settings)
     try:
         migrate(engine)
     except SchemaError as e:
         raise _UsageError(str(e)) from None
+    except OperationalError as e:
+        raise _UsageError(f"cannot open the database {database_label(settings)}: "
+                          f"{str(e.orig).strip().splitlines()[0] if e.orig else e}") from None
     return settings, engine, make_sessionmaker(engine)
 
 
@@ -468,7 +478,9 @@ def _serve(args) -> int:
     # (inside uvicorn a start-up error is only logged)
     settings, engine, _ = _service_db()
     engine.dispose()
-    print(f"ebm serve: http://{args.host}:{args.port}/api/v1 (docs /docs), database {settings.database_url}, "
+    from service.db import database_label
+
+    print(f"ebm serve: http://{args.host}:{args.port}/api/v1 (docs /docs), database {database_label(settings)}, "
           f"{'no worker' if args.no_worker else 'one embedded worker'}", flush=True)
     uvicorn.run(create_app(settings, embedded_worker=not args.no_worker), host=args.host, port=args.port,
                 log_level="info")
@@ -481,10 +493,12 @@ def _worker(args) -> int:
 
     from service.worker import Worker
 
+    settings, engine, sessions = _service_db()  # before logging is set up: the migration's INFO lines are noise
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    settings, engine, sessions = _service_db()
+    from service.db import database_label
+
     w = Worker(settings, sessions)
-    print(f"ebm worker {w.worker_id}: database {settings.database_url}", flush=True)
+    print(f"ebm worker {w.worker_id}: database {database_label(settings)}", flush=True)
     if args.once:
         print(f"ran {w.drain()} jobs")
         return 0

@@ -140,7 +140,7 @@ def coefficients_of(session, model: ModelRow) -> dict:
 
 def job_public(job: Job) -> dict:
     return {"id": job.id, "kind": job.kind, "state": job.state, "progress": job.progress, "stage": job.stage,
-            "attempts": job.attempts, "max_attempts": job.max_attempts, "error": job.error,
+            "attempts": job.attempts, "max_attempts": job.max_attempts, "error": job.error, "worker_id": job.worker_id,
             "maneuver_id": job.maneuver_id, "model_id": job.model_id, "created_at": utc(job.created_at),
             "started_at": utc(job.started_at), "finished_at": utc(job.finished_at)}
 

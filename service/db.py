@@ -18,12 +18,13 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, event
+from sqlalchemy.engine import make_url
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from .settings import Settings
 
-__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "SchemaError"]
+__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "database_label", "SchemaError"]
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 READ_ONLY = "ebm_read_only"
@@ -31,6 +32,11 @@ READ_ONLY = "ebm_read_only"
 
 class SchemaError(RuntimeError):
     """The database's schema cannot be used by this version of the service."""
+
+
+def database_label(settings: Settings) -> str:
+    """The database URL with its password masked, for messages and logs."""
+    return make_url(settings.database_url).render_as_string(hide_password=True)
 
 
 def make_engine(settings: Settings) -> Engine:

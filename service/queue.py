@@ -1,9 +1,12 @@
 """The durable job queue, in the service's own database.
 
 A job is claimed by one atomic statement (``UPDATE ... WHERE id = (SELECT
-...) RETURNING``: SQLite runs it under its single write lock, so two workers
-never get the same job), which sets ``running``, the worker id, a lease and
-one more attempt.  The worker renews the lease while it runs (:func:`renew`);
+...) RETURNING``), which sets ``running``, the worker id, a lease and one more
+attempt.  SQLite runs it under its single write lock, so two workers never get
+the same job.  On PostgreSQL the inner ``SELECT`` takes its row ``FOR UPDATE
+SKIP LOCKED``: concurrent workers, on any number of hosts, each lock a
+different queued job instead of queueing on the same row (and the loser
+finding it taken).  The worker renews the lease while it runs (:func:`renew`);
 its results and ``succeeded`` are committed in one transaction that first
 checks it still holds the lease (:func:`finish`), so a worker that lost its
 lease cannot complete a job another worker has taken over.  A job whose lease
@@ -42,20 +45,26 @@ def enqueue(session: Session, kind: JobKind, *, maneuver_id: int | None = None, 
     return job
 
 
-_CLAIM = text("""
+_CLAIM_SQL = """
 UPDATE jobs SET state = 'running', worker_id = :worker, attempts = attempts + 1,
                 lease_expires_at = :lease, started_at = COALESCE(started_at, :now), stage = 'claimed'
-WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after <= :now ORDER BY run_after, id LIMIT 1)
+WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after <= :now ORDER BY run_after, id LIMIT 1{lock})
   AND state = 'queued'
 RETURNING id
-""").bindparams(bindparam("lease", type_=DateTime), bindparam("now", type_=DateTime))
+"""
+_CLAIM = {dialect: text(_CLAIM_SQL.format(lock=lock)).bindparams(bindparam("lease", type_=DateTime),
+                                                                 bindparam("now", type_=DateTime))
+          for dialect, lock in (("sqlite", ""), ("postgresql", " FOR UPDATE SKIP LOCKED"))}
 
 
 def claim(session: Session, worker_id: str, lease_seconds: float, now: datetime | None = None) -> Job | None:
     """Atomically take the oldest runnable queued job for ``worker_id``; commits. None when there is none."""
     now = now or utcnow()
-    job_id = session.execute(_CLAIM, {"worker": worker_id, "lease": now + timedelta(seconds=lease_seconds),
-                                      "now": now}).scalar_one_or_none()
+    dialect = session.get_bind().dialect.name
+    if dialect not in _CLAIM:
+        raise RuntimeError(f"the job queue runs on SQLite or PostgreSQL, not {dialect}")
+    job_id = session.execute(_CLAIM[dialect], {"worker": worker_id, "lease": now + timedelta(seconds=lease_seconds),
+                                               "now": now}).scalar_one_or_none()
     if job_id is None:
         session.commit()
         return None

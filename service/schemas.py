@@ -63,6 +63,7 @@ class JobPublic(BaseModel):
     attempts: int
     max_attempts: int
     error: str | None
+    worker_id: str | None = Field(None, description="the worker running the job (host:pid:id), or that ran it last")
     maneuver_id: int | None
     model_id: int | None
     created_at: str | None

@@ -30,8 +30,18 @@ class Settings(BaseSettings):
     def _default_url(self) -> "Settings":
         if not self.database_url:
             self.database_url = f"sqlite:///{(self.data_dir / 'ebm.sqlite3').as_posix()}"
+        scheme, sep, rest = self.database_url.partition("://")
+        if scheme in ("postgresql", "postgres"):  # the driver ebm installs (psycopg 3), not SQLAlchemy's default
+            self.database_url = f"postgresql+psycopg://{rest}"
+        elif not sep or scheme.split("+")[0] not in ("sqlite", "postgresql"):
+            raise ValueError(f"EBM_DATABASE_URL must be a SQLite (sqlite:///FILE) or PostgreSQL "
+                             f"(postgresql://USER@HOST/DB) URL, not {self.database_url!r}")
         return self
 
     @property
     def is_sqlite(self) -> bool:
         return self.database_url.startswith("sqlite")
+
+    @property
+    def is_postgresql(self) -> bool:
+        return self.database_url.startswith("postgresql")

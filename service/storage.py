@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 
+from sqlalchemy.dialects.postgresql import insert as postgresql_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
@@ -22,8 +23,10 @@ def store_blob(session: Session, data: bytes, filename: str = "") -> str:
     """
     digest = sha256_hex(data)
     values = dict(sha256=digest, size=len(data), content=data, filename=filename[:255], received_at=utcnow())
-    if session.get_bind().dialect.name == "sqlite":
-        session.execute(sqlite_insert(Blob).values(**values).on_conflict_do_nothing(index_elements=["sha256"]))
+    dialect = session.get_bind().dialect.name
+    if dialect in ("sqlite", "postgresql"):
+        insert = sqlite_insert if dialect == "sqlite" else postgresql_insert
+        session.execute(insert(Blob).values(**values).on_conflict_do_nothing(index_elements=["sha256"]))
     elif session.get(Blob, digest) is None:
         session.add(Blob(**values))
     session.commit()

@@ -1,5 +1,13 @@
-"""Service fixtures: a temporary SQLite file per test, the app without its embedded worker, tokens per role."""
+"""Service fixtures: a database per test, the app without its embedded worker, tokens per role.
+
+Every test that takes ``settings`` (or what is built on it: ``sessions``, ``client``, ``worker``) runs
+twice, on a temporary SQLite file and on a fresh database of a PostgreSQL server, which
+:mod:`tests.service.pgserver` starts for the session (or ``EBM_TEST_POSTGRES_URL`` names); the PostgreSQL
+runs are skipped, saying so, where no server can be had.
+"""
 from __future__ import annotations
+
+import os
 
 import pytest
 from fastapi.testclient import TestClient
@@ -11,11 +19,40 @@ from service.models import Role
 from service.settings import Settings
 from service.worker import Worker
 
+from . import pgserver
+
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """The SQLAlchemy URL of a PostgreSQL server's ``postgres`` database, for the test session."""
+    url = os.environ.get("EBM_TEST_POSTGRES_URL")
+    if url:
+        yield url
+        return
+    if pgserver.binaries() is None:
+        pytest.skip("no PostgreSQL server: install Debian's postgresql (.ci/run does) or set EBM_TEST_POSTGRES_URL")
+    with pgserver.PostgresServer() as url:
+        yield url
+
 
 @pytest.fixture
-def settings(tmp_path):
-    return Settings(data_dir=tmp_path / "data", lease_seconds=5.0, max_attempts=3, poll_seconds=0.05,
-                    max_upload_bytes=8 * 1024 * 1024)
+def postgres_url(postgres_server):
+    """A fresh, empty PostgreSQL database for one test, dropped afterwards."""
+    url = pgserver.create_database(postgres_server)
+    yield url
+    pgserver.drop_database(postgres_server, url)
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def backend(request):
+    """The database URL of a test's service: '' (the SQLite file in its data folder) or a PostgreSQL database."""
+    return request.getfixturevalue("postgres_url") if request.param == "postgresql" else ""
+
+
+@pytest.fixture
+def settings(tmp_path, backend):
+    return Settings(data_dir=tmp_path / "data", database_url=backend, lease_seconds=5.0, max_attempts=3,
+                    poll_seconds=0.05, max_upload_bytes=8 * 1024 * 1024)
 
 
 @pytest.fixture

@@ -63,7 +63,7 @@ def test_downgrade_and_upgrade_with_a_url_only(engine):
     """The ``alembic`` command-line path: migrations/env.py builds its own engine from sqlalchemy.url."""
     head = migrate(engine)
     cfg = alembic_config(engine)
-    assert cfg.get_main_option("sqlalchemy.url").startswith("sqlite:///")
+    assert cfg.get_main_option("sqlalchemy.url") == engine.url.render_as_string(hide_password=False)
     assert "connection" not in cfg.attributes
     command.downgrade(cfg, "base")
     assert _tables(engine) & APP_TABLES == set()

@@ -2,74 +2,18 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import socket
 import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import httpx
 import pytest
 
-from ebm.aircraft import aircraft_to_dict
 from ebm.flighttest import simulate_campaign
 from ebm.io import format_maneuver_log
 from service.storage import sha256_hex
 
-EBM = str(Path(sys.executable).with_name("ebm"))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """``ebm serve`` on a free port with its data in ``data_dir``."""
-
-    def __init__(self, data_dir: Path, lease_seconds: float = 3.0):
-        self.env = {**os.environ, "EBM_DATA_DIR": str(data_dir), "EBM_LEASE_SECONDS": str(lease_seconds),
-                    "EBM_POLL_SECONDS": "0.1", "EBM_MAX_ATTEMPTS": "5"}
-        self.env.pop("EBM_DATABASE_URL", None)
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}/api/v1"
-        self.proc = None
-        self.log = data_dir.parent / "serve.log"
-
-    def token(self, role: str) -> str:
-        out = subprocess.run([EBM, "token", "create", "--role", role], env=self.env, capture_output=True, text=True,
-                             check=True)
-        return out.stdout.strip()
-
-    def start(self) -> "Server":
-        self.proc = subprocess.Popen([EBM, "serve", "--port", str(self.port)], env=self.env,
-                                     stdout=open(self.log, "a"), stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/health", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            assert self.proc.poll() is None, self.log.read_text()
-            time.sleep(0.2)
-        raise AssertionError("ebm serve did not come up:\n" + self.log.read_text())
-
-    def kill9(self) -> None:
-        os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait()
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+from .live import EBM, Server, prepare, wait_all_done
 
 
 @pytest.fixture(scope="module")
@@ -84,29 +28,10 @@ def server(tmp_path):
     s.stop()
 
 
-def _prepare(server, campaign, headers):
-    c = httpx.Client(base_url=server.url, headers=headers, timeout=60)
-    ac = c.post("/aircraft", content=json.dumps(aircraft_to_dict(campaign.aircraft)))
-    assert ac.status_code == 201, ac.text
-    cp = c.post("/campaigns", json={"name": "c", "aircraft_id": ac.json()["id"]})
-    assert cp.status_code == 201, cp.text
-    return c, cp.json()["id"]
-
-
-def _wait_all_done(c, cid, timeout=240):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        jobs = c.get(f"/campaigns/{cid}").json()["jobs"]
-        if jobs and all(j["state"] in ("succeeded", "failed") for j in jobs):
-            return jobs
-        time.sleep(0.5)
-    raise AssertionError(f"jobs not finished: {[(j['id'], j['state']) for j in jobs]}")
-
-
 def test_sigkill_while_jobs_run_then_restart_finishes_every_job_once(server, campaign):
     admin = server.token("admin")
     server.start()
-    c, cid = _prepare(server, campaign, {"Authorization": f"Bearer {admin}"})
+    c, cid = prepare(server, campaign, {"Authorization": f"Bearer {admin}"})
     sent = {}
     for m in campaign.maneuvers:
         data = format_maneuver_log(m.log).encode()
@@ -122,7 +47,7 @@ def test_sigkill_while_jobs_run_then_restart_finishes_every_job_once(server, cam
         time.sleep(0.05)
     server.kill9()
     server.start()
-    jobs = _wait_all_done(c, cid)
+    jobs = wait_all_done(c, cid)
     assert all(j["state"] == "succeeded" for j in jobs), [(j["id"], j["state"], j["error"]) for j in jobs]
     events = {j["id"]: [e["event"] for e in c.get(f"/jobs/{j['id']}").json()["events"]] for j in jobs}
     assert all(ev.count("succeeded") == 1 for ev in events.values()), events
@@ -135,7 +60,7 @@ def test_sigkill_while_jobs_run_then_restart_finishes_every_job_once(server, cam
 def test_twenty_concurrent_uploads_all_accepted_and_processed(server, campaign):
     admin = server.token("admin")
     server.start()
-    c, cid = _prepare(server, campaign, {"Authorization": f"Bearer {admin}"})
+    c, cid = prepare(server, campaign, {"Authorization": f"Bearer {admin}"})
     files = [(m.log.name + ".csv", format_maneuver_log(m.log).encode()) for m in campaign.maneuvers]
     batch = [files[i % len(files)] for i in range(20)]  # every log more than once: duplicates race too
 
@@ -149,7 +74,7 @@ def test_twenty_concurrent_uploads_all_accepted_and_processed(server, campaign):
     assert all(code in (200, 202) for code, _ in answers), answers
     assert sum(code == 202 for code, _ in answers) == len(files)
     assert len({a["maneuver_id"] for _, a in answers}) == len(files)
-    jobs = _wait_all_done(c, cid)
+    jobs = wait_all_done(c, cid)
     assert len(jobs) == len(files) and all(j["state"] == "succeeded" for j in jobs), jobs
 
 
@@ -172,7 +97,7 @@ def test_default_campaign_through_the_service_equals_ebm_run(server, tmp_path):
     for p in logs:
         assert c.post(f"/campaigns/{cid}/maneuvers", files={"file": (p.name, p.read_bytes())}).status_code == 202
     model_id = c.post(f"/campaigns/{cid}/models", json={}).json()["model_id"]
-    jobs = _wait_all_done(c, cid, timeout=600)
+    jobs = wait_all_done(c, cid, timeout=600)
     assert len(jobs) == len(logs) + 1 and all(j["state"] == "succeeded" for j in jobs)
     got = {(f["subspace"], f["coefficient"]): f for f in c.get(f"/models/{model_id}/coefficients").json()["fits"]}
     want = [(s["id"], k, f) for s in expected["subspaces"] for k, f in s["coefficients"].items()]

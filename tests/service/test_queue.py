@@ -13,7 +13,7 @@ import threading
 from datetime import timedelta
 
 import pytest
-from sqlalchemy import select, update
+from sqlalchemy import select, text, update
 
 from service import queue
 from service.models import Job, JobEvent, JobKind, JobState, utcnow
@@ -140,6 +140,27 @@ def test_concurrent_claims_take_every_job_exactly_once(sessions):
         assert {j.id: j.worker_id for j in jobs} == owner
         n_claimed = s.execute(select(JobEvent).where(JobEvent.event == "claimed")).scalars().all()
         assert len(n_claimed) == 50
+
+
+def test_on_postgresql_a_claim_skips_a_job_another_transaction_has_locked(sessions):
+    """FOR UPDATE SKIP LOCKED: while a transaction holds the oldest queued job's row, a claim takes the next
+    one at once, instead of waiting for that row and then finding it gone."""
+    with sessions() as probe:
+        if probe.get_bind().dialect.name != "postgresql":
+            pytest.skip("SQLite has one write lock for the database, no row locks")
+    ids = _enqueue(sessions, 2)
+    holder = sessions()
+    try:
+        holder.execute(select(Job).where(Job.id == ids[0]).with_for_update()).scalar_one()
+        with sessions() as s:
+            s.execute(text("SET LOCAL lock_timeout = '2s'"))  # without SKIP LOCKED the claim would wait and fail
+            job = queue.claim(s, "w2", 30.0)
+        assert job is not None and job.id == ids[1]
+    finally:
+        holder.rollback()
+        holder.close()
+    assert _job(sessions, ids[0]).state == JobState.queued.value
+    assert _claim(sessions, "w3", 30.0).id == ids[0]
 
 
 # --- (c) lease expiry ----------------------------------------------------------------------------------------
