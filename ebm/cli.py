@@ -59,6 +59,24 @@ metadata.  Channel names that are not MATLAB names cannot go into a .mat file.
   ebm convert logs/ --to parquet --out logs-parquet/
 """
 
+_BATCH_DESCRIPTION = """\
+'ebm run' for a whole folder of maneuvers (thousands): each maneuver is
+estimated in parallel, on a pool of local processes (--workers, default one
+per core) or on a Dask distributed cluster (--scheduler ADDRESS of its
+scheduler, e.g. tcp://10.0.0.5:8786; the logs travel with the tasks, so the
+cluster's workers need no shared folder), then all of them are modeled and
+validated here, as 'ebm run' does: the tables are the same as 'ebm run''s
+on the same logs.
+
+A file that cannot be read, a maneuver that cannot be estimated (whatever the
+error) or whose filter diverges is reported and left out; the batch goes on,
+and ends with a summary of every failure (which file, why) and exit status 1.
+
+Writes the results folder of 'ebm run' (see 'ebm run --help'), without the
+figures unless --figures, and without the diagnosis (run 'ebm diagnose OUT'
+afterwards for it).
+"""
+
 _RUN_DESCRIPTION = """\
 The whole EBM method on a set of maneuver logs of one aircraft:
 
@@ -308,6 +326,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-lack-of-fit", type=float, default=rc.max_lack_of_fit, metavar="RATIO",
                    help=f"residual s / estimation sigma above which a fit is flagged as lacking fit (default "
                         f"{rc.max_lack_of_fit:g})")
+
+    b = sub.add_parser("batch", help="estimate a folder of maneuvers in parallel (processes or Dask), then model them",
+                       description=_BATCH_DESCRIPTION, formatter_class=_Formatter)
+    b.add_argument("logs", nargs="+", metavar="LOGDIR", help="folders of maneuver logs (CSV, MATLAB .mat or Parquet), or log files")
+    b.add_argument("--aircraft", required=True, metavar="NAME|FILE",
+                   help=f"Aircraft file v1 (JSON) the logs belong to, or a built-in aircraft ({', '.join(BUILTIN_AIRCRAFT)})")
+    b.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    where = b.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="local worker processes (default: one per core this process may use)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="a Dask distributed scheduler (tcp://host:8786): estimate on its cluster instead")
+    b.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
+    b.add_argument("--figures", action="store_true", help="also draw the figures (slow for thousands of maneuvers)")
+    b.add_argument("--force", action="store_true", help="replace the results of an earlier run in DIR")
+    b.add_argument("--quiet", action="store_true", help="print only errors and the failure summary")
+    b.set_defaults(func=_batch)
 
     v = sub.add_parser("evaluate", help="evaluate a model at points", description=_EVALUATE_DESCRIPTION, formatter_class=_Formatter)
     v.add_argument("model", metavar="MODEL", help="model.json of an 'ebm run'")
@@ -667,12 +702,13 @@ def _read_logs(paths, aircraft):
 
 
 def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
-                    config: RegressionConfig = RegressionConfig(), inputs=None, progress=None) -> tuple[object, int]:
+                    config: RegressionConfig = RegressionConfig(), inputs=None, progress=None,
+                    mapper=None, report_failed: bool = True) -> tuple[object, int]:
     from .io import write_inputs, write_run
     from .pipeline import run
 
     t0 = time.perf_counter()
-    result = run(logs, aircraft, holdout, config=config, progress=progress)
+    result = run(logs, aircraft, holdout, config=config, progress=progress, mapper=mapper)
     if progress is not None:
         progress.close()
     say(f"  {'write':12s} {out}")
@@ -693,7 +729,7 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
         parts = [f"{c.channel} {c.theil:.2f}" for c in v.channels if c.channel in ("az", "qdot", "q", "p", "r", "V")]
         stop = f"  [{v.message}]" if v.stopped_at is not None else ""
         say(f"  {'*' if v.held_out else ' '}{v.maneuver:24s} " + "  ".join(parts) + stop)
-    for name, why in result.failed:
+    for name, why in result.failed if report_failed else ():
         print(f"ebm: {name}: {why}", file=sys.stderr)
     return result, len(result.failed)
 
@@ -727,6 +763,50 @@ def _run(args) -> int:
     say(f"report: {write_report(out, result, diagnosed=not args.no_diagnose)}")
     say(f"\nresults in {out}")
     return 1 if (failed or n_failed) else 0
+
+
+def _batch(args) -> int:
+    from .batch import dask_mapper, default_workers, process_mapper
+    from .io import resolve_aircraft
+    from .pipeline import RunError
+
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"--workers {args.workers}: must be at least 1")
+    aircraft = resolve_aircraft(args.aircraft)
+    paths = _log_paths(args.logs)
+    out = Path(args.out)
+    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json",
+                       "coefficients.csv", "validation.csv", "figures", "inputs", "run.json", "diagnosis.json",
+                       "augmented", "report.html"), args.force)
+    say = (lambda *a: None) if args.quiet else print
+    logs, unread = _read_logs(paths, aircraft)
+    source = {Path(p).stem: str(p) for p in paths}
+    if args.scheduler:
+        where, mapper = f"the Dask cluster at {args.scheduler}", dask_mapper(args.scheduler)
+    else:
+        n = default_workers() if args.workers is None else args.workers
+        where, mapper = f"{n} local process{'es' if n > 1 else ''}", process_mapper(n)
+    say(f"{len(logs)} maneuvers of {aircraft.name} ({len(unread)} unreadable), estimated on {where}")
+    try:
+        with mapper as m, Progress(quiet=args.quiet) as progress:
+            result, _ = _run_and_report(logs, aircraft, out, args.holdout, args.figures, say,
+                                        inputs=[p for p in paths if p.stem not in {n for n, _ in unread}],
+                                        progress=progress, mapper=m, report_failed=False)
+    except OSError as e:  # distributed: the scheduler cannot be reached
+        raise _UsageError(f"--scheduler {args.scheduler}: {e}") from None
+    except RunError as e:
+        raise _UsageError(str(e)) from None
+    say(f"report: {write_report(out, result, diagnosed=False)}")
+    failures = [(source.get(name, name), why) for name, why in unread]
+    failures += [(next((m.source for m in logs if m.name == name), name), why) for name, why in result.failed]
+    if failures:
+        print(f"\nebm batch: {len(failures)} of {len(paths)} maneuvers failed (left out of the model):", file=sys.stderr)
+        for where_, why in failures:
+            print(f"  {why if why.startswith(where_) else f'{where_}: {why}'}", file=sys.stderr)
+    held = sum(sh.name in args.holdout for sh in result.smoothed)
+    say(f"\n{len(result.smoothed)} of {len(paths)} maneuvers estimated, {len(result.smoothed) - held} modeled; "
+        f"results in {out}")
+    return 1 if failures else 0
 
 
 def _convert(args) -> int:

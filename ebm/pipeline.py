@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -54,13 +55,15 @@ class RunResult:
 
 def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str] = (), tuning: Tuning | None = None,
         config: RegressionConfig = RegressionConfig(), progress: Callable[[str, str, int, int], None] | None = None,
-        inputs: Sequence[str] = ()) -> RunResult:
+        inputs: Sequence[str] = (), mapper: Callable | None = None) -> RunResult:
     """Estimation, modeling and validation of ``maneuvers`` (module docstring).
 
     ``progress(stage, maneuver, done, total)`` is called as each stage of each maneuver starts
     (:mod:`ebm.progress`).  ``inputs`` are log
     channels other than the controls (thrust, a flap) that the regression may use like controls; every
-    maneuver must carry them.
+    maneuver must carry them.  ``mapper(function, maneuvers)`` estimates the maneuvers, yielding
+    :func:`estimate_one`'s results in order: by default one after another here, or on a pool of
+    processes or a cluster (:mod:`ebm.batch`); the estimates, and so the results, are the same.
 
     Raises
     ------
@@ -68,10 +71,19 @@ def run(maneuvers: Sequence[Maneuver], aircraft: Aircraft, holdout: Sequence[str
         A hold-out name that is not among the maneuvers, or no maneuver left to model.
     """
     with one_blas_thread():  # small matrices: one BLAS thread does them fastest (ebm.threads)
-        return _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs)
+        return _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs, mapper)
 
 
-def _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs) -> RunResult:
+def estimate_one(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> SmoothedHistory | str:
+    """:func:`~ebm.estimation.estimate`, or why it could not be made (the :class:`EstimationError`'s message):
+    the task :func:`run` maps over the maneuvers."""
+    try:
+        return estimate(maneuver, aircraft, tuning)
+    except EstimationError as e:
+        return str(e)
+
+
+def _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs, mapper=None) -> RunResult:
     names = [m.name for m in maneuvers]
     lacking = [m.name for m in maneuvers if any(c not in m for c in inputs)]
     if lacking:
@@ -82,12 +94,12 @@ def _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs) -> RunR
     tuning = tuning_for(aircraft) if tuning is None else tuning
     say = progress or (lambda stage, name, done, total: None)
     smoothed, failed, diverged = [], [], []
+    estimates = iter((mapper or map)(partial(estimate_one, aircraft=aircraft, tuning=tuning), maneuvers))
     for k, m in enumerate(maneuvers):
         say("estimate", m.name, k, len(maneuvers))
-        try:
-            sh = estimate(m, aircraft, tuning)
-        except EstimationError as e:
-            failed.append((m.name, str(e)))
+        sh = next(estimates)  # the built-in map estimates it now; a pool has been at it since the start
+        if isinstance(sh, str):
+            failed.append((m.name, sh))
             continue
         if sh.health.diverged:
             failed.append((m.name, sh.health.message))
