@@ -4,13 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test test-slow bench clean help
+.PHONY: demo test test-slow bench bench-batch clean help
 
 help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
 	@echo "make test       create .venv, install ebm with test extras, run the default test suite"
 	@echo "make test-slow  the slow tests only (marked 'slow')"
 	@echo "make bench      the estimation benchmark against a filterpy baseline and a 1-hour log (one core, ~15 min); writes benchmarks/estimation.json"
+	@echo "make bench-batch  batch estimation throughput with 1, 2 and 4 workers (processes and Dask); writes benchmarks/batch.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
@@ -38,6 +39,9 @@ test-slow: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/bench_estimation.py --hour --json benchmarks/estimation.json
+
+bench-batch: $(VENV)/.installed-test
+	$(PY) benchmarks/bench_batch.py --json benchmarks/batch.json
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache
