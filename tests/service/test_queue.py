@@ -16,7 +16,9 @@ import pytest
 from sqlalchemy import select, text, update
 
 from service import queue
+from service.db import make_engine, make_sessionmaker, migrate
 from service.models import Job, JobEvent, JobKind, JobState, utcnow
+from service.settings import Settings
 
 
 def _enqueue(sessions, n: int = 1, max_attempts: int = 3) -> list[int]:
@@ -142,12 +144,19 @@ def test_concurrent_claims_take_every_job_exactly_once(sessions):
         assert len(n_claimed) == 50
 
 
-def test_on_postgresql_a_claim_skips_a_job_another_transaction_has_locked(sessions):
+@pytest.fixture
+def pg_sessions(tmp_path, postgres_url):
+    engine = make_engine(Settings(data_dir=tmp_path, database_url=postgres_url))
+    migrate(engine)
+    yield make_sessionmaker(engine)
+    engine.dispose()
+
+
+def test_on_postgresql_a_claim_skips_a_job_another_transaction_has_locked(pg_sessions):
     """FOR UPDATE SKIP LOCKED: while a transaction holds the oldest queued job's row, a claim takes the next
-    one at once, instead of waiting for that row and then finding it gone."""
-    with sessions() as probe:
-        if probe.get_bind().dialect.name != "postgresql":
-            pytest.skip("SQLite has one write lock for the database, no row locks")
+    one at once, instead of waiting for that row and then finding it gone.  (SQLite has no row locks: one
+    write lock for the whole database.)"""
+    sessions = pg_sessions
     ids = _enqueue(sessions, 2)
     holder = sessions()
     try:
