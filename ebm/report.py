@@ -94,8 +94,8 @@ def report_facts(result, coefficients: dict, validation: dict, diagnosis: dict |
 
     paper = [{"stem": s, "src": png(s)} for s in sorted(figures) if s.startswith("fig")]
     subspaces = [e for e in coefficients["subspaces"] if e["coefficients"]]
-    channels = sorted({ch for v in validation["maneuvers"] for ch in v["channels"]},
-                      key=lambda c: list(_CHANNEL_UNITS).index(c) if c in _CHANNEL_UNITS else 99)
+    channels = sorted({ch for v in validation["maneuvers"] for ch in v["channels"]},  # the same order every run
+                      key=lambda c: (list(_CHANNEL_UNITS).index(c) if c in _CHANNEL_UNITS else 99, c))
     findings = []
     if diagnosis is not None:
         for f in diagnosis["findings"]:
