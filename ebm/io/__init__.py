@@ -84,6 +84,9 @@ _META_RE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:\s?(.*)$")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_+-][A-Za-z0-9._+-]*$")
 #: Largest share of empty cells (missing samples) a required measurement channel may have.
 MAX_MISSING_SHARE = 0.5
+#: Largest departure of a sampling interval from a whole number of the log's median interval, as a share
+#: of that interval (a missing stretch of samples is a gap of whole intervals; a clock off by more is a fault).
+SAMPLING_TOLERANCE = 0.25
 #: Angle channels whose values cannot exceed pi in magnitude (so a larger value in rad is degrees).
 _BOUNDED_ANGLE = ("phi", "theta")
 
@@ -382,6 +385,20 @@ def maneuver_from_columns(
             source, f"t = {t[k]:.6g} s {how} the previous sample's {t[k - 1]:.6g} s; time must strictly increase",
             column="t", **rows_at(int(k)),
         )
+    if dt.size >= 2:
+        # regular sampling, gaps allowed: every interval within SAMPLING_TOLERANCE of a whole number of the
+        # median interval (the filter steps by the intervals, but a clock that jitters this much is a fault)
+        nominal = float(np.median(dt))
+        steps = np.maximum(np.round(dt / nominal), 1.0)
+        off = np.abs(dt / nominal - steps)
+        bad = np.flatnonzero(off > SAMPLING_TOLERANCE)
+        if bad.size:
+            k = int(bad[0]) + 1
+            raise LogError(
+                source, f"t = {t[k]:.6g} s comes {dt[k - 1]:.6g} s after the previous sample, {dt[k - 1] / nominal:.2f} "
+                f"times the log's interval of {nominal:.6g} s: sampling must be regular (a gap a whole number of "
+                f"intervals, within {SAMPLING_TOLERANCE:.0%})", column="t", **rows_at(k),
+            )
     for name in numbers:
         if (is_vane(name) or name in controls or name in _BOUNDED_ANGLE) and unit_names[names.index(name)] in (None, "rad"):
             a = numbers[name]
