@@ -16,6 +16,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from . import pages
 from .db import make_engine, make_sessionmaker, migrate
 from .routes import aircraft, campaigns, health, jobs, maneuvers, models
+from .schemas import ERROR_RESPONSES
 from .settings import Settings
 from .worker import Worker
 
@@ -92,6 +93,6 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
                              "status": 500}, status_code=500)
 
     for r in (health, aircraft, campaigns, maneuvers, jobs, models):
-        app.include_router(r.router, prefix=API_PREFIX)
+        app.include_router(r.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(pages.router)
     return app

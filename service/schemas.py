@@ -70,3 +70,22 @@ class JobPublic(BaseModel):
     started_at: str | None
     finished_at: str | None
     events: list[dict] = Field(default_factory=list)
+
+
+class ErrorOut(BaseModel):
+    """Every error of the API: what went wrong, in one message, and the HTTP status again."""
+
+    message: str
+    status: int
+
+
+#: the error answers any route may give, documented on every route of the API
+ERROR_RESPONSES = {
+    400: {"model": ErrorOut, "description": "a malformed request"},
+    401: {"model": ErrorOut, "description": "no token, or one that is not known"},
+    403: {"model": ErrorOut, "description": "the token's role may not do this"},
+    404: {"model": ErrorOut, "description": "no such resource"},
+    409: {"model": ErrorOut, "description": "the resource is not in a state that allows this"},
+    413: {"model": ErrorOut, "description": "the upload is over the size limit"},
+    422: {"model": ErrorOut, "description": "the request or the uploaded file is not valid (the message names the problem)"},
+}

@@ -14,12 +14,14 @@ from ..convert import aircraft_from_bytes, aircraft_public
 from ..deps import get_session, require
 from ..models import AircraftRow, Role, utcnow
 from ..storage import load_blob, store_blob
-from ._common import get_or_404
+from ._common import RowId, get_or_404
 
 router = APIRouter(prefix="/aircraft", tags=["aircraft"])
 
 
-@router.post("", status_code=201, responses={200: {"description": "the same file was registered before"}})
+@router.post("", status_code=201, responses={200: {"description": "the same file was registered before"}},
+             openapi_extra={"requestBody": {"required": True, "description": "an Aircraft file v1 (see DESIGN.md)",
+                                            "content": {"application/json": {"schema": {"type": "object"}}}}})
 async def create_aircraft(request: Request, _: str = Depends(require(Role.admin)),
                           session: Session = Depends(get_session)):
     """Register an Aircraft file v1 (the JSON body, stored byte for byte): 201 ``{id}``, or 200 if known."""
@@ -46,7 +48,7 @@ def _create(session: Session, data: bytes):
 
 
 @router.get("/{aircraft_id}")
-def get_aircraft(aircraft_id: int, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+def get_aircraft(aircraft_id: RowId, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The aircraft's name, hash and its file as uploaded (parsed JSON)."""
     row = get_or_404(session, AircraftRow, aircraft_id, "aircraft")
     return aircraft_public(row, json.loads(load_blob(session, row.sha256).decode("utf-8-sig")))

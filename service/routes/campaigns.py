@@ -17,7 +17,7 @@ from ..deps import get_session, require
 from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
 from ..schemas import CampaignCreate, ModelAccepted, ModelCreate, UploadAccepted
 from ..storage import load_blob, store_blob
-from ._common import get_or_404, latest_job
+from ._common import RowId, get_or_404, latest_job
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 
@@ -40,7 +40,7 @@ def create_campaign(body: CampaignCreate, _: str = Depends(require(Role.uploader
 
 
 @router.get("/{campaign_id}")
-def get_campaign(campaign_id: int, _: str = Depends(require(Role.reader)),
+def get_campaign(campaign_id: RowId, _: str = Depends(require(Role.reader)),
                  session: Session = Depends(get_session)) -> dict:
     """The campaign with its maneuvers (and their estimation), jobs and models."""
     c = get_or_404(session, Campaign, campaign_id, "campaign")
@@ -90,7 +90,7 @@ def _read_limited(upload: UploadFile, limit: int) -> bytes:
 @router.post("/{campaign_id}/maneuvers", status_code=202, response_model=UploadAccepted,
              responses={200: {"model": UploadAccepted, "description": "these bytes are already a maneuver here"},
                         422: {"description": "the file is not a valid maneuver log (its bytes are kept)"}})
-def upload_maneuver(campaign_id: int, request: Request, file: UploadFile = File(..., description="maneuver log: CSV (Maneuver log v1), MATLAB .mat or Parquet"),
+def upload_maneuver(campaign_id: RowId, request: Request, file: UploadFile = File(..., description="maneuver log: CSV (Maneuver log v1), MATLAB .mat or Parquet"),
                     name: str | None = Form(None, description="maneuver name (default: the log's '# maneuver:' or "
                                                               "the file name)"),
                     _: str = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
@@ -152,7 +152,7 @@ def _existing(session: Session, campaign_id: int, digest: str) -> UploadAccepted
 
 
 @router.post("/{campaign_id}/models", status_code=202, response_model=ModelAccepted)
-def create_model(campaign_id: int, body: ModelCreate, request: Request, _: str = Depends(require(Role.uploader)),
+def create_model(campaign_id: RowId, body: ModelCreate, request: Request, _: str = Depends(require(Role.uploader)),
                  session: Session = Depends(get_session)):
     """Queue modeling and validation over the campaign's estimated maneuvers (it waits for pending estimates)."""
     return queue_model(session, request.app.state.settings, campaign_id, body)

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from ..convert import table_json
 from ..deps import get_session, require
 from ..models import JobKind, ManeuverResult, ManeuverRow, Role
-from ._common import get_or_404, latest_job
+from ._common import RowId, get_or_404, latest_job
 
 router = APIRouter(prefix="/maneuvers", tags=["maneuvers"])
 
@@ -33,7 +33,7 @@ def _table(text: str, fmt: str, name: str):
 
 
 @router.get("/{maneuver_id}/smoothed")
-def smoothed(maneuver_id: int, format: Literal["json", "csv"] = Query("json"),
+def smoothed(maneuver_id: RowId, format: Literal["json", "csv"] = Query("json"),
              _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The smoothed history (states, sigmas, alpha, beta, V, coefficients), as ``ebm estimate`` writes it."""
     res = _result(session, maneuver_id)
@@ -44,7 +44,7 @@ def smoothed(maneuver_id: int, format: Literal["json", "csv"] = Query("json"),
 
 
 @router.get("/{maneuver_id}/innovations")
-def innovations(maneuver_id: int, format: Literal["json", "csv"] = Query("json"),
+def innovations(maneuver_id: RowId, format: Literal["json", "csv"] = Query("json"),
                 _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The filter's innovations and their predicted standard deviations per channel."""
     return _table(_result(session, maneuver_id).innovations_csv, format, f"innovations-{maneuver_id}.csv")

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session, selectinload
 from ..convert import fit_public
 from ..deps import get_session, require
 from ..models import FitRow, JobKind, ModelRow, Role
-from ._common import get_or_404, latest_job
+from ._common import RowId, get_or_404, latest_job
 
 router = APIRouter(prefix="/models", tags=["models"])
 COEFFICIENTS = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
@@ -27,13 +27,13 @@ def _done(session: Session, model_id: int) -> ModelRow:
 
 
 @router.get("/{model_id}/subspaces")
-def subspaces(model_id: int, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+def subspaces(model_id: RowId, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The Table-1 sample counts: band edges [deg], counts per subspace id, samples outside, and the table as text."""
     return json.loads(_done(session, model_id).subspaces_json)
 
 
 @router.get("/{model_id}/coefficients")
-def coefficients(model_id: int,
+def coefficients(model_id: RowId,
                  coefficient: Literal["CX", "CY", "CZ", "Cl", "Cm", "Cn"] | None = Query(None),
                  subspace: str | None = Query(None, pattern=r"^[A-Z]{1,2}[0-9]{1,3}$", description="e.g. B4"),
                  _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
@@ -52,12 +52,12 @@ def coefficients(model_id: int,
 
 
 @router.get("/{model_id}/validation")
-def validation(model_id: int, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+def validation(model_id: RowId, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """Per maneuver and channel: RMS [SI], Theil U, R^2 of the identified model's simulation."""
     return json.loads(_done(session, model_id).validation_json)
 
 
 @router.get("/{model_id}/model.json")
-def model_file(model_id: int, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+def model_file(model_id: RowId, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The model file ``ebm evaluate`` reads."""
     return Response(_done(session, model_id).model_json, media_type="application/json")
