@@ -6,6 +6,8 @@ It found path ids beyond 64 bits answered with a 500 (the database's integer ove
 raw-body route without its request body in the schema, and error answers the schema did not document."""
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -36,7 +38,9 @@ from service.settings import Settings  # noqa: E402
 def _app():
     """The app on a SQLite file of its own, and an admin token (built at import: schemathesis reads the
     schema when the tests are collected)."""
-    s = Settings(data_dir=Path(tempfile.mkdtemp(prefix="ebm-fuzz-")) / "data", max_upload_bytes=1024 * 1024)
+    root = tempfile.mkdtemp(prefix="ebm-fuzz-")
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    s = Settings(data_dir=Path(root) / "data", max_upload_bytes=1024 * 1024)
     engine = make_engine(s)
     migrate(engine)
     with make_sessionmaker(engine)() as session:
