@@ -28,9 +28,15 @@ def create_token(session: Session, role: Role, label: str = "") -> str:
 
 
 def lookup_token(session: Session, token: str) -> Token | None:
-    """The stored, unrevoked token, or None."""
-    row = session.execute(select(Token).where(Token.token_sha256 == _hash(token))).scalar_one_or_none()
-    return None if row is None or row.revoked_at is not None else row
+    """The stored, unrevoked token, or None.
+
+    The database finds the row by the token's SHA-256 (an index lookup, whose timing can tell at most how
+    much of a hash matches, never of the token); the digests are then compared again in constant time."""
+    digest = _hash(token)
+    row = session.execute(select(Token).where(Token.token_sha256 == digest)).scalar_one_or_none()
+    if row is None or not secrets.compare_digest(row.token_sha256, digest) or row.revoked_at is not None:
+        return None
+    return row
 
 
 def allows(role: str, needed: Role) -> bool:

@@ -162,3 +162,41 @@ def test_token_table_holds_only_hashes(sessions, tokens):
                 for value in row:
                     v = value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
                     assert not any(t.removeprefix("ebm_") in v for t in tokens.values()), table
+
+
+def test_tokens_are_compared_in_constant_time(sessions, tokens, monkeypatch):
+    """The stored digest is checked again with secrets.compare_digest after the index lookup."""
+    from service import auth as auth_module
+
+    calls = []
+    real = auth_module.secrets.compare_digest
+    monkeypatch.setattr(auth_module.secrets, "compare_digest", lambda a, b: calls.append((a, b)) or real(a, b))
+    with sessions() as s:
+        assert auth_module.lookup_token(s, tokens["reader"]) is not None
+        assert auth_module.lookup_token(s, tokens["reader"] + "x") is None
+    assert calls == [(hashlib.sha256(tokens["reader"].encode()).hexdigest(),) * 2]
+
+
+@pytest.mark.parametrize("name", ["../../escape.csv", "/tmp/ebm-absolute.csv", "..\\\\windows.csv", "a/b/c.csv",
+                                  "nul\x00byte.csv"])
+def test_an_uploads_file_name_never_becomes_a_path(client, tokens, settings, name, tmp_path):
+    """The bytes go into the database under their hash; the name is only a label, and nothing is written
+    on the file system where the name points (or anywhere under the data folder but the database)."""
+    from pathlib import Path
+
+    from tests.service.test_bad_inputs import BAD
+
+    admin = {"Authorization": f"Bearer {tokens['admin']}"}
+    ac = client.post("/api/v1/aircraft", content=(BAD / "aircraft-good.json").read_bytes(), headers=admin).json()["id"]
+    cid = client.post("/api/v1/campaigns", json={"name": "names", "aircraft_id": ac}, headers=admin).json()["id"]
+    before = {p for p in Path(settings.data_dir).rglob("*")}
+    data = b"\n".join(line for line in (BAD / "good.csv").read_bytes().split(b"\n")
+                      if not line.startswith(b"# maneuver:"))  # the maneuver then takes its name from the file's
+    r = client.post(f"/api/v1/campaigns/{cid}/maneuvers", files={"file": (name, data)}, headers=admin)
+    assert r.status_code in (202, 422), r.text
+    after = {p for p in Path(settings.data_dir).rglob("*")}
+    assert {p.name for p in after - before} <= {"ebm.sqlite3-wal", "ebm.sqlite3-shm", "ebm.sqlite3-journal"}
+    assert not Path("/tmp/ebm-absolute.csv").exists() and not (Path(settings.data_dir).parent / "escape.csv").exists()
+    if r.status_code == 202:
+        m = client.get(f"/api/v1/campaigns/{cid}", headers=admin).json()["maneuvers"][0]
+        assert "/" not in m["name"] and "\\" not in m["name"] and ".." not in m["name"], m
