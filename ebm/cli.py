@@ -734,6 +734,11 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
     return result, len(result.failed)
 
 
+#: what ``ebm run`` and ``ebm batch`` write into their results folder (refused there without --force)
+_RUN_RESULTS = ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "coefficients.csv",
+                "validation.csv", "figures", "inputs", "run.json", "diagnosis.json", "augmented", "report.html")
+
+
 def _run(args) -> int:
     from .io import resolve_aircraft
 
@@ -746,9 +751,7 @@ def _run(args) -> int:
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
-    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json",
-                       "coefficients.csv", "validation.csv", "figures", "inputs", "run.json", "diagnosis.json",
-                       "augmented", "report.html"), args.force)
+    _prepare_out(out, _RUN_RESULTS, args.force)
     logs, failed = _read_logs(paths, aircraft)
     for _, why in failed:
         print(f"ebm run: {why}", file=sys.stderr)
@@ -775,9 +778,7 @@ def _batch(args) -> int:
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
-    _prepare_out(out, ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json",
-                       "coefficients.csv", "validation.csv", "figures", "inputs", "run.json", "diagnosis.json",
-                       "augmented", "report.html"), args.force)
+    _prepare_out(out, _RUN_RESULTS, args.force)
     say = (lambda *a: None) if args.quiet else print
     logs, unread = _read_logs(paths, aircraft)
     source = {Path(p).stem: str(p) for p in paths}

@@ -1124,15 +1124,21 @@ def _unpack_lower(packed, P):
             k += 1
 
 
+@_jit
+def _stored_sizes(n, m, W):
+    """Doubles per sample of the backward pass's arrays (Ppost, PhK, PhS, KT, Hc, Dinv, cvec; module docstring)."""
+    return (n * (n + 1) // 2, _NK * _G1, _NGM * _GMO * _GMO, m * n, m * W, m * m, n)
+
+
 def _stored_doubles(n: int, m: int, width: int = _H_WIDTH) -> int:
-    """Doubles the backward pass's arrays take per sample (module docstring)."""
-    return n * (n + 1) // 2 + _NK * _G1 + _NGM * _GMO * _GMO + m * n + m * width + m * m + n
+    """Doubles the backward pass's arrays take per sample."""
+    return int(sum(_stored_sizes(n, m, width)))
 
 
 @_jit
 def _stored_views(store, N, n, m, W):
     """``(Ppost, PhK, PhS, KT, Hc, Dinv, cvec)``: the backward pass's arrays as views of ``store``."""
-    sizes = (n * (n + 1) // 2, _NK * _G1, _NGM * _GMO * _GMO, m * n, m * W, m * m, n)
+    sizes = _stored_sizes(n, m, W)
     o = np.empty(len(sizes) + 1, np.int64)
     o[0] = 0
     for i in range(len(sizes)):
@@ -1496,9 +1502,8 @@ def unsupported_reason(problem) -> str | None:
 def stored_bytes_per_sample(n: int = _S.n, m: int = 14) -> int:
     """Bytes the kernel stores per sample for ``n`` states and ``m`` channels: the backward pass's
     arrays and the results (module docstring)."""
-    backward = n + n * (n + 1) // 2 + _NK * _NK + _NK * _NG + _NGM * _GMO * _GMO + m * n + m * _H_WIDTH + m * m + n
-    kept = 4 * n + 2 * m + 2  # x and variance filtered and smoothed (x_post counted above), innovation, D diag, nis, log det
-    return 8 * (backward + kept - n) + m  # x_post once; the used mask one byte per channel
+    kept = 4 * n + 2 * m + 2  # x and variance filtered and smoothed, innovation, D diag, nis, log det
+    return 8 * (_stored_doubles(n, m) + kept) + m  # the used mask one byte per channel
 
 
 _MESSAGES = {

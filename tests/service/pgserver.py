@@ -89,24 +89,23 @@ class PostgresServer:
         self.stop()
 
 
-def create_database(server_url: str) -> str:
-    """A new empty database on the server; returns its URL."""
-    name = f"ebm_test_{uuid.uuid4().hex[:12]}"
+def _outside_a_transaction(server_url: str, statement: str) -> None:
+    """Run ``statement`` (CREATE or DROP DATABASE, which no transaction may hold) on the server."""
     engine = create_engine(server_url, isolation_level="AUTOCOMMIT")
     try:
         with engine.connect() as conn:
-            conn.execute(text(f'CREATE DATABASE "{name}"'))
+            conn.execute(text(statement))
     finally:
         engine.dispose()
+
+
+def create_database(server_url: str) -> str:
+    """A new empty database on the server; returns its URL."""
+    name = f"ebm_test_{uuid.uuid4().hex[:12]}"
+    _outside_a_transaction(server_url, f'CREATE DATABASE "{name}"')
     return make_url(server_url).set(database=name).render_as_string(hide_password=False)
 
 
 def drop_database(server_url: str, url: str) -> None:
     """Drop the database of ``url`` (made by :func:`create_database`), its connections closed by force."""
-    name = make_url(url).database
-    engine = create_engine(server_url, isolation_level="AUTOCOMMIT")
-    try:
-        with engine.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-    finally:
-        engine.dispose()
+    _outside_a_transaction(server_url, f'DROP DATABASE IF EXISTS "{make_url(url).database}" WITH (FORCE)')
