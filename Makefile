@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test test-slow bench bench-batch clean help
+.PHONY: demo test test-slow bench bench-batch bench-load clean help
 
 help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
@@ -12,6 +12,7 @@ help:
 	@echo "make test-slow  the slow tests only (marked 'slow')"
 	@echo "make bench      the estimation benchmark against a filterpy baseline and a 1-hour log (one core, ~15 min); writes benchmarks/estimation.json"
 	@echo "make bench-batch  batch estimation throughput with 1, 2 and 4 workers (processes and Dask); writes benchmarks/batch.json"
+	@echo "make bench-load   200 uploads and 2,000 coefficient queries at concurrency 16 against its own ebm serve (~1 min); writes benchmarks/load.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
@@ -42,6 +43,9 @@ bench: $(VENV)/.installed-test
 
 bench-batch: $(VENV)/.installed-test
 	$(PY) benchmarks/bench_batch.py --json benchmarks/batch.json
+
+bench-load: $(VENV)/.installed-test
+	$(PY) benchmarks/load.py --json benchmarks/load.json
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache
