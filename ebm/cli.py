@@ -92,7 +92,12 @@ The whole EBM method on a set of maneuver logs of one aircraft:
 
 Maneuvers named with --holdout are estimated and validated but not used for
 modeling.  A maneuver that cannot be read or estimated, or whose filter
-diverges, is reported and left out; the run goes on.
+diverges, is reported and left out; the run goes on.  A subspace where alpha
+and beta hardly move (less than --min-excitation times their estimation
+sigma) is reported as poorly excited and not fitted; a validation flight that
+leaves the envelope stops there and says when.  The exit status is 1 when a
+maneuver was left out or the model has no fit for some coefficient anywhere
+(then it is not flown); the results folder is written either way.
 
 Writes the results folder
   OUT/smoothed/<maneuver>.csv     states, sigmas, alpha, beta, V, CX..Cn, CL, CD, p_hat..r_hat
@@ -326,6 +331,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-lack-of-fit", type=float, default=rc.max_lack_of_fit, metavar="RATIO",
                    help=f"residual s / estimation sigma above which a fit is flagged as lacking fit (default "
                         f"{rc.max_lack_of_fit:g})")
+    r.add_argument("--min-excitation", type=float, default=rc.min_excitation, metavar="RATIO",
+                   help=f"spread of alpha (beta) in a subspace over its estimation sigma below which the variable "
+                        f"counts as not excited and its derivatives are not fitted there (default {rc.min_excitation:g}; "
+                        f"0 turns the check off)")
 
     b = sub.add_parser("batch", help="estimate a folder of maneuvers in parallel (processes or Dask), then model them",
                        description=_BATCH_DESCRIPTION, formatter_class=_Formatter)
@@ -424,6 +433,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reader: GET only; uploader: + upload logs, create campaigns, start models; "
                          "admin: + register aircraft")
     tc.add_argument("--label", default="", help="who or what the token is for")
+    tc.add_argument("--team", default=None, metavar="NAME",
+                    help="the token's team: it sees its team's campaigns and those of no team, and the campaigns it "
+                         "makes belong to its team; without --team it sees only campaigns of no team (an admin "
+                         "token without a team sees every campaign)")
     tc.set_defaults(func=_token_create)
     return parser
 
@@ -546,12 +559,16 @@ def _worker(args) -> int:
 
 
 def _token_create(args) -> int:
-    from service.auth import create_token
+    from service.auth import check_team, create_token
     from service.models import Role
 
+    try:
+        check_team(args.team)
+    except ValueError as e:
+        raise _UsageError(f"--team: {e}") from None
     _, engine, sessions = _service_db()
     with sessions() as s:
-        token = create_token(s, Role(args.role), args.label)
+        token = create_token(s, Role(args.role), args.label, team=args.team)
     engine.dispose()
     print(token)
     return 0
@@ -718,8 +735,13 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
     say(result.counts.format("Samples per subspace used for modeling (Table 1 layout)"))
     n_fit = sum(f.status == "fitted" for f in result.model.fits.values())
     n_lack = sum(f.status == "fitted" and not f.adequate for f in result.model.fits.values())
+    n_quiet = sum(f.status == "poorly excited" for f in result.model.fits.values())
     say(f"\n{n_fit} of {len(result.model.fits)} subspace fits made "
-        f"(others: too few samples or ill-conditioned; see coefficients.json)")
+        f"(others: too few samples, ill-conditioned or poorly excited; see coefficients.json)")
+    if n_quiet:
+        quiet = sorted({f.subspace for f in result.model.fits.values() if f.status == "poorly excited"})
+        say(f"{n_quiet} fits not made for too little excitation (alpha and beta hardly move) in subspace(s) "
+            f"{', '.join(quiet)}: their messages in coefficients.json say by how much")
     if n_lack:
         lim = result.model.config.max_lack_of_fit
         say(f"{n_lack} of them show lack of fit (residual above {lim:g} x the estimation sigma): "
@@ -731,7 +753,12 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
         say(f"  {'*' if v.held_out else ' '}{v.maneuver:24s} " + "  ".join(parts) + stop)
     for name, why in result.failed if report_failed else ():
         print(f"ebm: {name}: {why}", file=sys.stderr)
-    return result, len(result.failed)
+    unfitted = result.model.unfitted()
+    if unfitted:
+        why = sorted({r for reasons in unfitted.values() for r in reasons})
+        print(f"ebm: the model has no fit for {', '.join(unfitted)} in any subspace ({', '.join(why)}), so it "
+              f"cannot be flown; coefficients.json gives each subspace's reason", file=sys.stderr)
+    return result, len(result.failed) + bool(unfitted)
 
 
 #: what ``ebm run`` and ``ebm batch`` write into their results folder (refused there without --force)
@@ -747,7 +774,10 @@ def _run(args) -> int:
                           "(else the stepwise search can cycle)")
     if not args.max_lack_of_fit > 0:
         raise _UsageError(f"--max-lack-of-fit {args.max_lack_of_fit:g}: must be positive")
-    config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit)
+    if not args.min_excitation >= 0:
+        raise _UsageError(f"--min-excitation {args.min_excitation:g}: must be 0 or more")
+    config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit,
+                              min_excitation=args.min_excitation)
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)

@@ -66,7 +66,7 @@ def wind_to_body(CL, CD, CC, alpha, beta):
 class CoefficientHistory:
     """Coefficients and regressors of one maneuver, time first: every entry of ``data`` has shape (N,).
 
-    ``data`` keys: t, alpha, beta, beta_vane, V, qbar, rho, p_hat, q_hat, r_hat, alpha_dot,
+    ``data`` keys: t, alpha, beta, sigma_alpha, sigma_beta (their smoothed standard deviations [rad]), beta_vane, V, qbar, rho, p_hat, q_hat, r_hat, alpha_dot,
     alpha_dot_hat, CX..Cn, sigma_CX..sigma_Cn, CL, CD, CC, and one entry per control.
     """
 
@@ -118,9 +118,15 @@ def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None
     sig_fm = sh.sigma[:, S.FM]
     J = np.stack([coefficients_from_specific(np.eye(6)[k] * np.ones((x.shape[0], 1)), qbar, aircraft) for k in range(6)], -1)
     sigma_C = np.sqrt(np.einsum("nij,nj->ni", J**2, sig_fm**2))
+    # alpha's and beta's standard deviations, to first order from u, v, w's (independent states assumed):
+    # the regression's excitation check compares each variable's spread in a subspace with them
+    su, sv, sw = sh.sigma[:, S.VEL].T
+    sigma_alpha = np.sqrt((u * sw) ** 2 + (w * su) ** 2) / (u * u + w * w)
+    uw = np.sqrt(u * u + w * w)
+    sigma_beta = np.sqrt((uw * sv) ** 2 + (v * u * su / uw) ** 2 + (v * w * sw / uw) ** 2) / (V * V)
     half = 0.5 / V
     data = {
-        "t": sh.t, "alpha": alpha, "beta": beta, "beta_vane": np.arctan2(v, u), "V": V, "qbar": qbar, "rho": rho,
+        "t": sh.t, "alpha": alpha, "beta": beta, "sigma_alpha": sigma_alpha, "sigma_beta": sigma_beta, "beta_vane": np.arctan2(v, u), "V": V, "qbar": qbar, "rho": rho,
         "p_hat": p * aircraft.span * half, "q_hat": q * aircraft.chord * half, "r_hat": r * aircraft.span * half,
         "alpha_dot": alpha_dot, "alpha_dot_hat": alpha_dot * aircraft.chord * half,
     }

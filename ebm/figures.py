@@ -29,6 +29,12 @@ __all__ = ["paper_figures", "stall_maneuver"]
 _DEG = 180.0 / np.pi
 
 
+
+def _legend(ax, **kw) -> None:
+    """A legend where the axes have labelled artists (none on a model without fits: no empty-legend warning)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
 def stall_maneuver(result):
     """The smoothed stall to show: the maneuver named 'stall' reaching the highest alpha (else the highest alpha)."""
     def peak(sh):
@@ -71,7 +77,7 @@ def _static_vs(model, parts, coef, along, rows, ylabel, title):
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     fig.tight_layout()
     return fig
 
@@ -120,7 +126,7 @@ def _fig5(model, parts):
     axes[1].set_xlabel("alpha [deg]")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
+        _legend(ax, fontsize=6)
     fig.tight_layout()
     return fig
 
@@ -133,7 +139,7 @@ def _fig8(model, parts):
     ax.set_ylabel("Cl_p [1/rad]")
     ax.set_title("Roll damping Cl_p vs alpha (positive: autorotation; open: lack of fit)", fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     fig.tight_layout()
     return fig
 
@@ -157,7 +163,7 @@ def _fig1(result, aircraft):
     ax.set_ylabel("r_dot [rad/s^2]")
     ax.set_title(f"Yaw angular acceleration, {sh.name}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     fig_b.tight_layout()
     return fig_a, fig_b
 
@@ -175,7 +181,7 @@ def _fig10(result):
         ax.plot(sim.t, sim.y[:, sim.channels.index(c)], lw=1.0, label="predicted")
         ax.set_ylabel(f"{c} [{units[c]}]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
     axes[-1, 0].set_xlabel("t [s]")
     axes[0, 0].set_title(f"Model validation, {name}" + (" (held out)" if held else ""))
     fig.tight_layout()
@@ -225,7 +231,7 @@ def diagnosis_figures(diagnosis, top: int = 3) -> dict:
             what = "equation error" if f.layer == "modeling" else "innovation"
             ax.set_ylabel(f"{ch} {what} [{unit}]", fontsize=8)
             ax.grid(alpha=0.3)
-        axes[0, 0].legend(fontsize=7)
+        _legend(axes[0, 0], fontsize=7)
         shaded = "located windows" + (", orange: inferred deployed" if f.fit.setup.get("schedule") else "")
         axes[0, 0].set_title(f"{f.effect} ({'claimed' if f.claimed else 'not claimed'}): held-out {man}; "
                              f"shaded: {shaded}", fontsize=9)
@@ -251,7 +257,7 @@ def _loops_figure(f):
         ax.set_xlabel("alpha [deg]")
         ax.set_ylabel(f"{ch} [-]")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
+    _legend(axes[0, 0], fontsize=7)
     fig.suptitle(f"{f.effect}: hysteresis loops, held-out {f.loops[chans[0]][0]}", fontsize=9)
     fig.tight_layout()
     return fig
@@ -297,7 +303,7 @@ def subspace_figure(model, subspace: str, points: int = 121):
         ax.plot(np.degrees(alpha), C[coef], color="#1f4e79")
         ax.set_ylabel(f"{coef} [-]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    _legend(axes[0], loc="best", fontsize=8)
     axes[0].set_title(f"Static coefficients through {subspace} (|beta| {np.degrees(b_mid):.1f} deg, rates and "
                       "controls zero)", fontsize=9)
     axes[-1].set_xlabel("alpha [deg]")

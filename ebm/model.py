@@ -11,7 +11,7 @@ point itself (not at its centre), so within a subspace the blend is the local
 model's own shape; at a centre line the weight of the model being replaced
 is zero, so the coefficients are continuous everywhere.  Beyond the outer
 centres the weights are held at the edge.  A corner subspace without a fit
-for that coefficient (too few samples, ill-conditioned) drops out and the
+for that coefficient (too few samples, ill-conditioned, poorly excited) drops out and the
 remaining weights are renormalised; with none of the four, the nearest
 fitted subspace is used.
 
@@ -64,6 +64,16 @@ class AeroModel:
 
     def fit(self, subspace: str, coefficient: str) -> Fit | None:
         return self.fits.get((subspace, coefficient))
+
+    def unfitted(self) -> dict[str, tuple[str, ...]]:
+        """The coefficients that no subspace fits, each with the statuses of its fits (why): the model
+        cannot give them anywhere, so it cannot be flown."""
+        out = {}
+        for coef in COEFFICIENTS:
+            mine = [f for (_, c), f in self.fits.items() if c == coef]
+            if not any(f.status == "fitted" for f in mine):
+                out[coef] = tuple(sorted({f.status for f in mine})) or ("no samples",)
+        return out
 
     # --- evaluation ---------------------------------------------------------
 
@@ -222,7 +232,7 @@ class AeroModel:
                      "fold_sideslip": self.grid.fold_sideslip},
             "regression": {"f_enter": c.f_enter, "f_remove": c.f_remove, "min_samples": c.min_samples,
                            "samples_per_parameter": c.samples_per_parameter,
-                           "max_condition": c.max_condition, "max_lack_of_fit": c.max_lack_of_fit, "forced": list(c.forced), "candidates": list(c.candidates),
+                           "max_condition": c.max_condition, "max_lack_of_fit": c.max_lack_of_fit, "min_excitation": c.min_excitation, "forced": list(c.forced), "candidates": list(c.candidates),
                            "control_products": list(c.control_products), "max_terms": c.max_terms},
             "fits": fits,
         }
@@ -239,7 +249,8 @@ class AeroModel:
             config = RegressionConfig(
                 f_enter=float(r["f_enter"]), f_remove=float(r["f_remove"]), min_samples=int(r["min_samples"]),
                 samples_per_parameter=float(r.get("samples_per_parameter", 4.0)),
-                max_condition=float(r["max_condition"]), max_lack_of_fit=float(r.get("max_lack_of_fit", 2.0)), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
+                max_condition=float(r["max_condition"]), max_lack_of_fit=float(r.get("max_lack_of_fit", 2.0)),
+                min_excitation=float(r.get("min_excitation", 0.0)), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
                 control_products=tuple(r["control_products"]), max_terms=int(r["max_terms"]),
             )
             fits = {}

@@ -39,6 +39,27 @@ terms are ill-conditioned (condition number of the column-scaled design above
 would make the design ill-conditioned is not admitted, nor one that would
 leave fewer than ``samples_per_parameter`` (4) samples per parameter.
 
+Excitation.  A variable that hardly moves in a subspace carries no
+information on its derivative there, however well conditioned the design
+looks after column scaling: in a glide without input alpha spreads by a few
+hundredths of a degree, below its own estimation uncertainty, and a
+derivative fitted to that spread is noise (a wild coefficient with a small
+nominal standard error: the samples are autocorrelated, and the smoothed
+regressor and coefficient share their estimation errors).  Where the data
+carry the smoothed standard deviation of a forced variable (``sigma_alpha``,
+``sigma_beta`` of :func:`ebm.coefficients.coefficient_history`), the
+variable counts as excited when its standard deviation over the subspace's
+samples is at least ``min_excitation`` (0.7) times the RMS of that sigma.
+The threshold is set between what was measured: glides without input (the
+default campaign's first three maneuvers flown without their inputs) give
+alpha 0.42-0.50 and beta 0.04-0.05; the excited subspaces of the default
+campaign give at least 0.9 (beta in the |beta| < 2 deg band, narrower than a
+few sigma by construction) and 1.7-15 everywhere else, so none of their fits
+changes.  A forced variable that is not excited is left out of the fit, with
+every candidate term that contains it, and the fit's message says so; when
+no forced variable is excited the subspace is reported as 'poorly excited'
+and not fitted.
+
 Lack of fit.  The smoother gives each sample's coefficient its standard
 deviation (``sigma_<coefficient>``).  Where the selected terms describe the
 coefficient, the residual standard deviation ``s`` (Eq. 40) is about the RMS
@@ -80,6 +101,7 @@ class RegressionConfig:
     samples_per_parameter: float = 4.0
     max_condition: float = 1e4
     max_lack_of_fit: float = 2.0
+    min_excitation: float = 0.7
     forced: tuple[str, ...] = FORCED
     candidates: tuple[str, ...] = DEFAULT_CANDIDATES
     control_products: tuple[str, ...] = ("alpha*de", "beta*da", "beta*dr")
@@ -172,7 +194,7 @@ class TermFit:
 class Fit:
     """A coefficient's fit in one subspace.
 
-    ``status`` is 'fitted', 'too few samples' or 'ill-conditioned' (then no terms).
+    ``status`` is 'fitted', 'too few samples', 'ill-conditioned' or 'poorly excited' (then no terms).
     ``intercept`` is the mean coefficient; ``terms`` the selected terms;
     ``r2``, ``s2`` (Eq. 40), ``condition`` (of the column-scaled design), ``n`` samples.
     """
@@ -267,13 +289,19 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
     if n < config.min_samples:
         return Fit(coefficient, subspace, "too few samples", n,
                    message=f"{n} samples, at least {config.min_samples} needed")
+    quiet = _unexcited(data, config)
+    if quiet and len(quiet) == len(config.forced):
+        return Fit(coefficient, subspace, "poorly excited", n,
+                   message=f"{_excitation_report(quiet, config)}: too little excitation in the subspace to identify "
+                           f"any derivative; fly a maneuver that moves {' and '.join(quiet)} here")
     pool_names = [c for c in config.candidates] + list(controls) + [
         c for c in config.control_products if all(f in data for f in c.split("*"))
     ]
-    forced = [Term.build(name, data) for name in config.forced]
+    forced_names = [name for name in config.forced if name not in quiet]
+    forced = [Term.build(name, data) for name in forced_names]
     pool = []
     for name in pool_names:
-        if name in config.forced or not all(f in data for f in name.split("*")):
+        if name in config.forced or not all(f in data for f in name.split("*")) or any(f in quiet for f in name.split("*")):
             continue
         t = Term.build(name, data)
         v = t(data)
@@ -283,7 +311,7 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
     cond = _scaled_condition(X)
     if not np.isfinite(cond) or cond > config.max_condition:
         return Fit(coefficient, subspace, "ill-conditioned", n, condition=cond,
-                   message=f"forced terms {', '.join(config.forced)} have condition number {cond:.3g} "
+                   message=f"forced terms {', '.join(forced_names)} have condition number {cond:.3g} "
                            f"(limit {config.max_condition:g}): too little variation in the subspace")
     # the search works on the Gram matrix of all columns (intercept, forced, candidates; scaled to unit
     # norm): a subset's RSS and condition number then cost a small Cholesky factorisation, not a refit
@@ -355,16 +383,42 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                 float((res.params[k + 1] / res.bse[k + 1]) ** 2) if res.bse[k + 1] > 0 else float("inf"))
         for k, t in enumerate(model)
     )
-    lack, message = float("nan"), ""
+    lack, notes = float("nan"), []
+    if quiet:
+        notes.append(f"{_excitation_report(quiet, config)}: {' and '.join(quiet)} left out of this fit, "
+                     f"with every term containing {'them' if len(quiet) > 1 else 'it'}")
     sigma = data.get(f"sigma_{coefficient}") if hasattr(data, "get") else None
     if sigma is not None:
         sigma_rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float)))))
         if sigma_rms > 0 and np.isfinite(sigma_rms):
             lack = float(np.sqrt(res.s2) / sigma_rms)
             if lack > config.max_lack_of_fit:
-                message = (f"lack of fit: residual s = {np.sqrt(res.s2):.3g} is {lack:.1f} x the estimation sigma "
+                notes.append(f"lack of fit: residual s = {np.sqrt(res.s2):.3g} is {lack:.1f} x the estimation sigma "
                            f"{sigma_rms:.3g} (limit {config.max_lack_of_fit:g}); the coefficient varies within the "
                            f"subspace more than the selected terms describe, so its derivatives here are averages "
                            f"over the samples, not local slopes")
     return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(res.bse[0]), terms,
-               res.r2, res.s2, res.condition, message, lack, config.max_lack_of_fit)
+               res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit)
+
+
+def _unexcited(data, config: RegressionConfig) -> dict[str, tuple[float, float]]:
+    """The forced variables that are not excited (module docstring, "Excitation"): name -> (spread, sigma rms)."""
+    out = {}
+    for name in config.forced:
+        sigma = data.get(f"sigma_{name}") if hasattr(data, "get") else None
+        if sigma is None or name not in data:
+            continue
+        rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float)))))
+        spread = float(np.std(np.asarray(data[name], dtype=float)))
+        if np.isfinite(rms) and spread < config.min_excitation * rms:
+            out[name] = (spread, rms)
+    return out
+
+
+def _excitation_report(quiet: dict[str, tuple[float, float]], config: RegressionConfig) -> str:
+    def amount(name, v):
+        return f"{np.degrees(v):.3g} deg" if name in ("alpha", "beta") else f"{v:.3g}"
+
+    return "; ".join(f"{name} varies by {amount(name, spread)} (standard deviation) against its estimation sigma of "
+                     f"{amount(name, rms)}" for name, (spread, rms) in quiet.items()) + \
+        f" (at least {config.min_excitation:g} x needed)"

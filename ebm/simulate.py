@@ -156,11 +156,20 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
         states zero); NaN rows after the flight left the envelope.
     stopped_at : float or None
         The last time inside the envelope (V >= 3 m/s, |alpha| <= 90 deg, finite), or None.
+        A model without a fit for some coefficient in every subspace is not flown: all rows NaN,
+        ``stopped_at`` the first time, and the message names the coefficients.
     message : str
 
     The loop runs compiled (:mod:`ebm.fastsim`); ``reference=True`` runs it in Python, step for step
     the same (the tests hold the two equal).
     """
+    unfitted = model.unfitted()
+    if unfitted:  # nothing to fly with: a coefficient the model cannot give anywhere
+        t = np.asarray(t, dtype=float)
+        reasons = sorted({r for why in unfitted.values() for r in why})
+        return (np.full((t.size, np.asarray(x0).size), np.nan), float(t[0]),
+                f"not flown: no subspace has a fit for {', '.join(unfitted)} ({', '.join(reasons)}; "
+                f"see the fits' messages)")
     if not reference:
         from .fastsim import fly_compiled
 

@@ -165,6 +165,8 @@ def partition(histories, grid: SubspaceGrid) -> dict[str, SubspaceSamples]:
     With ``grid.fold_sideslip`` negative sideslip is folded (:func:`fold`).
     Only subspaces that receive samples appear; samples outside the grid are dropped.
     """
+    if not histories:
+        return {}
     names = sorted(set.intersection(*(set(h.data) for h in histories)))
     merged = {k: np.concatenate([h.data[k] for h in histories]) for k in names}
     maneuver = np.concatenate([np.full(h.n, h.maneuver, dtype=object) for h in histories])

@@ -951,7 +951,8 @@ def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(
             shutil.copyfile(item, folder / name)
         names.append(name)
     reg = {} if regression is None else {"f_enter": regression.f_enter, "f_remove": regression.f_remove,
-                                         "max_lack_of_fit": regression.max_lack_of_fit}
+                                         "max_lack_of_fit": regression.max_lack_of_fit,
+                                         "min_excitation": regression.min_excitation}
     return write_json(out / "run.json", {"format": RUN_FORMAT, "aircraft": "inputs/aircraft.json",
                                          "logs": [f"inputs/logs/{n}" for n in names], "holdout": list(holdout),
                                          "regression": reg})

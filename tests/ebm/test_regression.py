@@ -75,6 +75,29 @@ def test_too_few_samples_and_ill_conditioned_subspaces_are_reported_not_fitted()
     assert f.status == "ill-conditioned" and "condition number" in f.message
 
 
+def test_a_forced_variable_that_moves_less_than_its_sigma_is_left_out_and_with_both_none_is_fitted():
+    """Excitation (module docstring): alpha's spread 0.0005 rad against a sigma of 0.002 rad is noise, so
+    alpha and every term with it leave the fit, which says so, and beta's derivative is still recovered
+    within 3 SE; with beta quiet too, 'poorly excited' and no terms; with the check off, fitted as before."""
+    d, rng = _data(n=600)
+    d = {**d, "alpha": 0.12 + rng.normal(0.0, 0.0005, 600), "sigma_alpha": np.full(600, 0.002),
+         "sigma_beta": np.full(600, 0.002)}
+    y = 0.02 - 0.8 * d["beta"] + 0.3 * d["p_hat"] + rng.normal(0, 0.002, 600)
+    data = {**d, "Cl": y}
+    f = stepwise("A2", "Cl", data, controls=("de", "da", "dr"))
+    assert f.status == "fitted" and f.term("alpha") is None and f.term("beta") is not None
+    assert not any("alpha" in t.term.factors for t in f.terms)
+    assert abs(f.term("beta").value + 0.8) < 3 * f.term("beta").se
+    assert "alpha varies by 0.0" in f.message and "0.115 deg" in f.message and "left out" in f.message
+    both = stepwise("A2", "Cl", {**data, "beta": rng.normal(0.0, 0.001, 600)}, controls=("de", "da", "dr"))
+    assert both.status == "poorly excited" and not both.terms and np.isnan(both.intercept)
+    assert "alpha varies by" in both.message and "beta varies by" in both.message
+    off = stepwise("A2", "Cl", data, RegressionConfig(min_excitation=0.0), controls=("de", "da", "dr"))
+    assert off.term("alpha") is not None and off.message == ""
+    plain = stepwise("A2", "Cl", {k: v for k, v in data.items() if not k.startswith("sigma_")}, controls=("de", "da", "dr"))
+    assert [t.term.name for t in plain.terms] == [t.term.name for t in off.terms]  # no sigma: no check
+
+
 def test_f_to_enter_controls_the_selection():
     """A weak term enters with a low F-to-enter and stays out with the default one."""
     d, rng = _data(n=1000)
