@@ -1,4 +1,4 @@
-"""Request dependencies: one database session per request, and the bearer token's role."""
+"""Request dependencies: one database session per request, and the bearer token's role and team."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session
 
-from .auth import allows, lookup_token
+from .auth import Caller, allows, lookup_token
 from .models import Role
 
 __all__ = ["get_session", "require"]
@@ -27,9 +27,10 @@ _WHAT = {Role.reader: "reading", Role.uploader: "uploading logs, creating campai
 
 
 def require(role: Role):
-    """A dependency that admits tokens of ``role`` or above (401 without a valid token, 403 below the role)."""
+    """A dependency that admits tokens of ``role`` or above (401 without a valid token, 403 below the role);
+    its value is the :class:`~service.auth.Caller`."""
 
-    def check(request: Request, session: Session = Depends(get_session)) -> str:
+    def check(request: Request, session: Session = Depends(get_session)) -> Caller:
         header = request.headers.get("authorization", "")
         scheme, _, token = header.partition(" ")
         if scheme.lower() != "bearer" or not token.strip():
@@ -41,6 +42,6 @@ def require(role: Role):
             raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
         if not allows(row.role, role):
             raise HTTPException(403, f"this token's role is {row.role}; {_WHAT[role]} needs {role.value} or above")
-        return row.role
+        return Caller(row.role, row.team)
 
     return check

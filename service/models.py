@@ -65,6 +65,8 @@ class Campaign(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)
     aircraft_id: Mapped[int] = mapped_column(ForeignKey("aircraft.id"))
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    #: the owning team: only its tokens (and admin tokens of no team) see the campaign; None: every token
+    team: Mapped[str | None] = mapped_column(String(64), nullable=True)
     maneuvers: Mapped[list["ManeuverRow"]] = relationship(order_by="ManeuverRow.id", viewonly=True)
     models: Mapped[list["ModelRow"]] = relationship(order_by="ModelRow.id", viewonly=True)
 
@@ -194,3 +196,5 @@ class Token(Base):
     label: Mapped[str] = mapped_column(String(200), default="")
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    #: the token's team: it sees its team's campaigns and those of no team; None: no team
+    team: Mapped[str | None] = mapped_column(String(64), nullable=True)

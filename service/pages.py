@@ -18,11 +18,11 @@ from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
-from .auth import allows, lookup_token
+from .auth import Caller, allows, lookup_token
 from .convert import coefficients_of, fit_public, utc
 from .deps import get_session
 from .models import AircraftRow, Campaign, FitRow, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role
-from .routes._common import get_or_404, latest_job
+from .routes._common import RowId, latest_job, owned_or_404
 from .routes.campaigns import _read_limited, accept_upload, queue_model
 from .schemas import ModelCreate
 
@@ -45,16 +45,17 @@ class LoginRequired(Exception):
 
 
 def page_role(role: Role):
-    """A dependency that admits a cookie token of ``role`` or above (login page without one, 403 below)."""
+    """A dependency that admits a cookie token of ``role`` or above (login page without one, 403 below);
+    its value is the :class:`~service.auth.Caller`, whose team limits the campaigns it sees."""
 
-    def check(request: Request, session: Session = Depends(get_session)) -> str:
+    def check(request: Request, session: Session = Depends(get_session)) -> Caller:
         token = request.cookies.get(COOKIE, "")
         row = lookup_token(session, token) if token else None
         if row is None:
             raise LoginRequired(request.url.path)
         if not allows(row.role, role):
             raise HTTPException(403, f"this token's role is {row.role}; this needs {role.value} or above")
-        return row.role
+        return Caller(row.role, row.team)
 
     return check
 
@@ -93,16 +94,17 @@ def logout():
 
 
 @router.get("/", response_class=HTMLResponse)
-def campaigns(request: Request, role: str = Depends(page_role(Role.reader)), session: Session = Depends(get_session)):
-    rows = session.execute(select(Campaign).order_by(Campaign.id)).scalars().all()
+def campaigns(request: Request, caller: Caller = Depends(page_role(Role.reader)),
+              session: Session = Depends(get_session)):
+    rows = [c for c in session.execute(select(Campaign).order_by(Campaign.id)).scalars() if caller.sees(c.team)]
     aircraft = {a.id: a.name for a in session.execute(select(AircraftRow)).scalars()}
     items = [{"id": c.id, "name": c.name, "aircraft": aircraft.get(c.aircraft_id, "?"), "maneuvers": len(c.maneuvers),
               "models": len(c.models), "created": utc(c.created_at)} for c in rows]
-    return _page(request, "campaigns.html.j2", campaigns=items, role=role, aircraft=sorted(aircraft.items()))
+    return _page(request, "campaigns.html.j2", campaigns=items, role=caller.role, aircraft=sorted(aircraft.items()))
 
 
-def _campaign_view(session: Session, campaign_id: int) -> dict:
-    c = get_or_404(session, Campaign, campaign_id, "campaign")
+def _campaign_view(session: Session, caller: Caller, campaign_id: int) -> dict:
+    c = owned_or_404(session, caller, Campaign, campaign_id, "campaign")
     mans = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == c.id).order_by(ManeuverRow.id)).scalars().all()
     models = session.execute(select(ModelRow).where(ModelRow.campaign_id == c.id).order_by(ModelRow.id)).scalars().all()
     health = {r.maneuver_id: r for r in session.execute(
@@ -134,43 +136,44 @@ def _job(job: Job | None) -> dict | None:
 
 
 @router.get("/campaigns/{campaign_id}", response_class=HTMLResponse)
-def campaign(campaign_id: int, request: Request, role: str = Depends(page_role(Role.reader)),
+def campaign(campaign_id: RowId, request: Request, caller: Caller = Depends(page_role(Role.reader)),
              session: Session = Depends(get_session), uploaded: str | None = None):
-    view = _campaign_view(session, campaign_id)
-    return _page(request, "campaign.html.j2", role=role, notice=f"uploaded {uploaded}" if uploaded else None,
+    view = _campaign_view(session, caller, campaign_id)
+    return _page(request, "campaign.html.j2", role=caller.role, notice=f"uploaded {uploaded}" if uploaded else None,
                  error=None, refresh=REFRESH_SECONDS if view["busy"] else None, **view)
 
 
-def _campaign_error(request: Request, session: Session, campaign_id: int, role: str, e: HTTPException):
+def _campaign_error(request: Request, session: Session, campaign_id: int, caller: Caller, e: HTTPException):
     """The campaign page again with a form's error on it; an unknown campaign stays a 404."""
     if e.status_code == 404:
         raise e
-    view = _campaign_view(session, campaign_id)
-    return _page(request, "campaign.html.j2", e.status_code, role=role, notice=None, error=e.detail,
+    view = _campaign_view(session, caller, campaign_id)
+    return _page(request, "campaign.html.j2", e.status_code, role=caller.role, notice=None, error=e.detail,
                  refresh=None, **view)
 
 
 @router.post("/campaigns/{campaign_id}/upload")
-def upload(campaign_id: int, request: Request, file: UploadFile = File(...), name: str = Form(""),
-           role: str = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
+def upload(campaign_id: RowId, request: Request, file: UploadFile = File(...), name: str = Form(""),
+           caller: Caller = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
     settings = request.app.state.settings
     try:
+        owned_or_404(session, caller, Campaign, campaign_id, "campaign")
         data = _read_limited(file, settings.max_upload_bytes)
-        accepted = accept_upload(session, settings, campaign_id, data, file.filename, name or None)
+        accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name or None)
     except HTTPException as e:
-        return _campaign_error(request, session, campaign_id, role, e)
+        return _campaign_error(request, session, campaign_id, caller, e)
     what = f"{accepted.name} (already here)" if accepted.existing else accepted.name
     return RedirectResponse(f"/campaigns/{campaign_id}?uploaded={what}", status_code=303)
 
 
 @router.post("/campaigns/{campaign_id}/model")
-def start_model(campaign_id: int, request: Request, holdout: list[str] = Form(default=[]), diagnose: str = Form(""),
-                role: str = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
+def start_model(campaign_id: RowId, request: Request, holdout: list[str] = Form(default=[]), diagnose: str = Form(""),
+                caller: Caller = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
     try:
-        accepted = queue_model(session, request.app.state.settings, campaign_id,
+        accepted = queue_model(session, request.app.state.settings, caller, campaign_id,
                                ModelCreate(holdout=holdout, diagnose=bool(diagnose)))
     except HTTPException as e:
-        return _campaign_error(request, session, campaign_id, role, e)
+        return _campaign_error(request, session, campaign_id, caller, e)
     return RedirectResponse(f"/models/{accepted.model_id}", status_code=303)
 
 
@@ -191,16 +194,16 @@ def _grid(model_row: ModelRow) -> dict:
 
 
 @router.get("/models/{model_id}", response_class=HTMLResponse)
-def model(model_id: int, request: Request, role: str = Depends(page_role(Role.reader)),
+def model(model_id: RowId, request: Request, caller: Caller = Depends(page_role(Role.reader)),
           session: Session = Depends(get_session)):
     from ebm.report import theil_colour
 
-    row = get_or_404(session, ModelRow, model_id, "model")
+    row = owned_or_404(session, caller, ModelRow, model_id, "model")
     job = latest_job(session, JobKind.model, model_id=model_id)
     ready = row.model_json is not None
     context = {"model": {"id": row.id, "campaign_id": row.campaign_id, "holdout": json.loads(row.holdout),
                          "diagnose": bool(row.diagnose), "has_report": row.report_html is not None},
-               "job": _job(job), "ready": ready, "role": role,
+               "job": _job(job), "ready": ready, "role": caller.role,
                "refresh": REFRESH_SECONDS if job is not None and job.state in ("queued", "running") else None}
     if ready:
         validation = json.loads(row.validation_json)
@@ -211,24 +214,24 @@ def model(model_id: int, request: Request, role: str = Depends(page_role(Role.re
 
 
 @router.get("/models/{model_id}/subspaces/{subspace}", response_class=HTMLResponse)
-def subspace(model_id: int, subspace: str, request: Request, role: str = Depends(page_role(Role.reader)),
+def subspace(model_id: RowId, subspace: str, request: Request, caller: Caller = Depends(page_role(Role.reader)),
              session: Session = Depends(get_session)):
-    row = _ready(session, model_id)
+    row = _ready(session, caller, model_id)
     fits = session.execute(select(FitRow).where(FitRow.model_id == model_id, FitRow.subspace == subspace)
                            .options(selectinload(FitRow.terms)).order_by(FitRow.id)).scalars().all()
     if not fits:
         raise HTTPException(404, f"model {model_id} has no subspace {subspace!r}")
-    return _page(request, "subspace.html.j2", role=role, model={"id": row.id, "campaign_id": row.campaign_id},
+    return _page(request, "subspace.html.j2", role=caller.role, model={"id": row.id, "campaign_id": row.campaign_id},
                  subspace=subspace, fits=[fit_public(f) for f in fits])
 
 
 @router.get("/models/{model_id}/subspaces/{subspace}/figure.png")
-def subspace_png(model_id: int, subspace: str, _: str = Depends(page_role(Role.reader)),
+def subspace_png(model_id: RowId, subspace: str, caller: Caller = Depends(page_role(Role.reader)),
                  session: Session = Depends(get_session)):
     from ebm.figures import png_bytes, subspace_figure
     from ebm.model import AeroModel
 
-    aero = AeroModel.from_dict(json.loads(_ready(session, model_id).model_json), source=f"model {model_id}")
+    aero = AeroModel.from_dict(json.loads(_ready(session, caller, model_id).model_json), source=f"model {model_id}")
     try:
         fig = subspace_figure(aero, subspace)
     except ValueError as e:
@@ -237,13 +240,13 @@ def subspace_png(model_id: int, subspace: str, _: str = Depends(page_role(Role.r
 
 
 @router.get("/models/{model_id}/files/{name}")
-def download(model_id: int, name: str, _: str = Depends(page_role(Role.reader)),
+def download(model_id: RowId, name: str, caller: Caller = Depends(page_role(Role.reader)),
              session: Session = Depends(get_session)):
     from ebm.io import coefficients_csv, validation_csv
 
     if name not in _DOWNLOADS:
         raise HTTPException(404, f"no file {name!r}; the files are {', '.join(_DOWNLOADS)}")
-    row = _ready(session, model_id)
+    row = _ready(session, caller, model_id)
     if name == "model.json":
         body = row.model_json
     elif name == "validation.csv":
@@ -258,8 +261,8 @@ def download(model_id: int, name: str, _: str = Depends(page_role(Role.reader)),
                     headers={"Content-Disposition": f'attachment; filename="model-{model_id}-{name}"'})
 
 
-def _ready(session: Session, model_id: int) -> ModelRow:
-    row = get_or_404(session, ModelRow, model_id, "model")
+def _ready(session: Session, caller: Caller, model_id: int) -> ModelRow:
+    row = owned_or_404(session, caller, ModelRow, model_id, "model")
     if row.model_json is None:
         raise HTTPException(409, f"model {model_id} is not ready yet")
     return row

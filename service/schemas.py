@@ -5,6 +5,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ebm.regression import RegressionConfig
 
+from .auth import TEAM_PATTERN
+
 __all__ = ["CampaignCreate", "ModelOptions", "ModelCreate", "UploadAccepted", "ModelAccepted", "JobPublic"]
 
 _RC = RegressionConfig()
@@ -14,6 +16,9 @@ class CampaignCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=200, description="unique name of the campaign")
     aircraft_id: int = Field(description="id from POST /aircraft")
+    team: str | None = Field(default=None, pattern=TEAM_PATTERN,
+                             description="the owning team: only its tokens (and admin tokens of no team) see the "
+                                         "campaign; default the token's team; null: every token")
 
 
 class ModelOptions(BaseModel):
@@ -24,6 +29,9 @@ class ModelOptions(BaseModel):
     f_remove: float = Field(default=_RC.f_remove, gt=0, description="partial F below which a term leaves")
     max_lack_of_fit: float = Field(default=_RC.max_lack_of_fit, gt=0,
                                    description="residual s / estimation sigma above which a fit is flagged")
+    min_excitation: float = Field(default=_RC.min_excitation, ge=0,
+                                  description="spread of alpha (beta) in a subspace over its estimation sigma below "
+                                              "which its derivatives are not fitted there (0: no check)")
 
     @model_validator(mode="after")
     def _order(self) -> "ModelOptions":

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from ebm.aircraft import AircraftError
 
+from ..auth import Caller
 from ..convert import aircraft_from_bytes, aircraft_public
 from ..deps import get_session, require
 from ..models import AircraftRow, Role, utcnow
@@ -22,7 +23,7 @@ router = APIRouter(prefix="/aircraft", tags=["aircraft"])
 @router.post("", status_code=201, responses={200: {"description": "the same file was registered before"}},
              openapi_extra={"requestBody": {"required": True, "description": "an Aircraft file v1 (see DESIGN.md)",
                                             "content": {"application/json": {"schema": {"type": "object"}}}}})
-async def create_aircraft(request: Request, _: str = Depends(require(Role.admin)),
+async def create_aircraft(request: Request, _: Caller = Depends(require(Role.admin)),
                           session: Session = Depends(get_session)):
     """Register an Aircraft file v1 (the JSON body, stored byte for byte): 201 ``{id}``, or 200 if known."""
     data = await request.body()
@@ -48,7 +49,7 @@ def _create(session: Session, data: bytes):
 
 
 @router.get("/{aircraft_id}")
-def get_aircraft(aircraft_id: RowId, _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+def get_aircraft(aircraft_id: RowId, _: Caller = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The aircraft's name, hash and its file as uploaded (parsed JSON)."""
     row = get_or_404(session, AircraftRow, aircraft_id, "aircraft")
     return aircraft_public(row, json.loads(load_blob(session, row.sha256).decode("utf-8-sig")))

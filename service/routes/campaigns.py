@@ -13,37 +13,45 @@ from ebm.io import LogError
 
 from .. import queue
 from ..convert import aircraft_from_bytes, job_public, maneuver_from_bytes, utc
+from ..auth import Caller
 from ..deps import get_session, require
 from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
 from ..schemas import CampaignCreate, ModelAccepted, ModelCreate, UploadAccepted
 from ..storage import load_blob, store_blob
-from ._common import RowId, get_or_404, latest_job
+from ._common import RowId, get_or_404, latest_job, owned_or_404
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 
 
 @router.post("", status_code=201)
-def create_campaign(body: CampaignCreate, _: str = Depends(require(Role.uploader)),
+def create_campaign(body: CampaignCreate, caller: Caller = Depends(require(Role.uploader)),
                     session: Session = Depends(get_session)) -> dict:
-    """A campaign: a set of maneuvers of one aircraft."""
+    """A campaign: a set of maneuvers of one aircraft; ``team`` (default: the token's) restricts it to that
+    team's tokens."""
     get_or_404(session, AircraftRow, body.aircraft_id, "aircraft")
+    team = body.team if "team" in body.model_fields_set else caller.team
+    if caller.team is not None and team != caller.team:
+        raise HTTPException(403, f"this token belongs to team {caller.team!r}; it cannot make a campaign of "
+                                 f"{'no team' if team is None else 'team ' + repr(team)}")
+    if caller.team is None and team is not None and caller.role != Role.admin.value:
+        raise HTTPException(403, f"a campaign of team {team!r} is made by a token of that team or an admin token")
     if session.execute(select(Campaign.id).where(Campaign.name == body.name)).first():
         raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name")
-    row = Campaign(name=body.name, aircraft_id=body.aircraft_id, created_at=utcnow())
+    row = Campaign(name=body.name, aircraft_id=body.aircraft_id, created_at=utcnow(), team=team)
     session.add(row)
     try:
         session.commit()
     except IntegrityError:
         session.rollback()
         raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name") from None
-    return {"id": row.id}
+    return {"id": row.id, "team": row.team}
 
 
 @router.get("/{campaign_id}")
-def get_campaign(campaign_id: RowId, _: str = Depends(require(Role.reader)),
+def get_campaign(campaign_id: RowId, caller: Caller = Depends(require(Role.reader)),
                  session: Session = Depends(get_session)) -> dict:
     """The campaign with its maneuvers (and their estimation), jobs and models."""
-    c = get_or_404(session, Campaign, campaign_id, "campaign")
+    c = owned_or_404(session, caller, Campaign, campaign_id, "campaign")
     mans = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == c.id).order_by(ManeuverRow.id)).scalars().all()
     models = session.execute(select(ModelRow).where(ModelRow.campaign_id == c.id).order_by(ModelRow.id)).scalars().all()
     ids = [m.id for m in mans]
@@ -56,7 +64,7 @@ def get_campaign(campaign_id: RowId, _: str = Depends(require(Role.reader)),
     for j in jobs:
         last[(j.kind, j.maneuver_id or j.model_id)] = j
     return {
-        "id": c.id, "name": c.name, "aircraft_id": c.aircraft_id, "created_at": utc(c.created_at),
+        "id": c.id, "name": c.name, "aircraft_id": c.aircraft_id, "team": c.team, "created_at": utc(c.created_at),
         "maneuvers": [{
             "id": m.id, "name": m.name, "filename": m.filename, "sha256": m.sha256, "samples": m.samples,
             "duration_s": m.duration_s, "created_at": utc(m.created_at),
@@ -93,21 +101,22 @@ def _read_limited(upload: UploadFile, limit: int) -> bytes:
 def upload_maneuver(campaign_id: RowId, request: Request, file: UploadFile = File(..., description="maneuver log: CSV (Maneuver log v1), MATLAB .mat or Parquet"),
                     name: str | None = Form(None, description="maneuver name (default: the log's '# maneuver:' or "
                                                               "the file name)"),
-                    _: str = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
+                    caller: Caller = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
     """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
     settings = request.app.state.settings
+    owned_or_404(session, caller, Campaign, campaign_id, "campaign")  # before reading a byte of someone else's
     data = _read_limited(file, settings.max_upload_bytes)
-    accepted = accept_upload(session, settings, campaign_id, data, file.filename, name)
+    accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name)
     if accepted.existing:
         return JSONResponse(accepted.model_dump(), status_code=200)
     return accepted
 
 
-def accept_upload(session: Session, settings, campaign_id: int, data: bytes, filename: str | None,
+def accept_upload(session: Session, settings, caller: Caller, campaign_id: int, data: bytes, filename: str | None,
                   name: str | None) -> UploadAccepted:
     """Keep an uploaded log's bytes, parse it and queue its estimation (the API's and the pages' upload).
     ``existing`` is true when the campaign already has these bytes.  Raises HTTPException 404, 409 or 422."""
-    campaign = get_or_404(session, Campaign, campaign_id, "campaign")
+    campaign = owned_or_404(session, caller, Campaign, campaign_id, "campaign")
     filename = (filename or "upload.csv").replace("\\", "/").rsplit("/", 1)[-1][:255]
     digest = store_blob(session, data, filename)  # committed before anything can fail
     existing = _existing(session, campaign_id, digest)
@@ -152,15 +161,15 @@ def _existing(session: Session, campaign_id: int, digest: str) -> UploadAccepted
 
 
 @router.post("/{campaign_id}/models", status_code=202, response_model=ModelAccepted)
-def create_model(campaign_id: RowId, body: ModelCreate, request: Request, _: str = Depends(require(Role.uploader)),
-                 session: Session = Depends(get_session)):
+def create_model(campaign_id: RowId, body: ModelCreate, request: Request,
+                 caller: Caller = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
     """Queue modeling and validation over the campaign's estimated maneuvers (it waits for pending estimates)."""
-    return queue_model(session, request.app.state.settings, campaign_id, body)
+    return queue_model(session, request.app.state.settings, caller, campaign_id, body)
 
 
-def queue_model(session: Session, settings, campaign_id: int, body: ModelCreate) -> ModelAccepted:
+def queue_model(session: Session, settings, caller: Caller, campaign_id: int, body: ModelCreate) -> ModelAccepted:
     """Queue a model of the campaign (the API's and the pages'); raises HTTPException 404, 409 or 422."""
-    get_or_404(session, Campaign, campaign_id, "campaign")
+    owned_or_404(session, caller, Campaign, campaign_id, "campaign")
     names = set(session.execute(select(ManeuverRow.name).where(ManeuverRow.campaign_id == campaign_id)).scalars())
     if not names:
         raise HTTPException(409, f"campaign {campaign_id} has no maneuvers yet; upload logs first")

@@ -7,15 +7,16 @@ from fastapi.responses import PlainTextResponse
 from sqlalchemy.orm import Session
 
 from ..convert import table_json
+from ..auth import Caller
 from ..deps import get_session, require
 from ..models import JobKind, ManeuverResult, ManeuverRow, Role
-from ._common import RowId, get_or_404, latest_job
+from ._common import RowId, latest_job, owned_or_404
 
 router = APIRouter(prefix="/maneuvers", tags=["maneuvers"])
 
 
-def _result(session: Session, maneuver_id: int) -> ManeuverResult:
-    get_or_404(session, ManeuverRow, maneuver_id, "maneuver")
+def _result(session: Session, caller: Caller, maneuver_id: int) -> ManeuverResult:
+    owned_or_404(session, caller, ManeuverRow, maneuver_id, "maneuver")
     res = session.get(ManeuverResult, maneuver_id)
     if res is None:
         job = latest_job(session, JobKind.estimate, maneuver_id=maneuver_id)
@@ -34,9 +35,9 @@ def _table(text: str, fmt: str, name: str):
 
 @router.get("/{maneuver_id}/smoothed")
 def smoothed(maneuver_id: RowId, format: Literal["json", "csv"] = Query("json"),
-             _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+             caller: Caller = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The smoothed history (states, sigmas, alpha, beta, V, coefficients), as ``ebm estimate`` writes it."""
-    res = _result(session, maneuver_id)
+    res = _result(session, caller, maneuver_id)
     if res.smoothed_csv is None:
         raise HTTPException(409, f"maneuver {maneuver_id}: the filter diverged, so there is no smoothed history "
                                  f"({res.health}); its innovations are kept")
@@ -45,6 +46,6 @@ def smoothed(maneuver_id: RowId, format: Literal["json", "csv"] = Query("json"),
 
 @router.get("/{maneuver_id}/innovations")
 def innovations(maneuver_id: RowId, format: Literal["json", "csv"] = Query("json"),
-                _: str = Depends(require(Role.reader)), session: Session = Depends(get_session)):
+                caller: Caller = Depends(require(Role.reader)), session: Session = Depends(get_session)):
     """The filter's innovations and their predicted standard deviations per channel."""
-    return _table(_result(session, maneuver_id).innovations_csv, format, f"innovations-{maneuver_id}.csv")
+    return _table(_result(session, caller, maneuver_id).innovations_csv, format, f"innovations-{maneuver_id}.csv")
