@@ -11,10 +11,11 @@ from urllib.parse import quote
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
+from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import pages
-from .db import make_engine, make_sessionmaker, migrate
+from .db import database_busy, make_engine, make_sessionmaker, migrate
 from .routes import aircraft, campaigns, health, jobs, maneuvers, models
 from .schemas import ERROR_RESPONSES
 from .settings import Settings
@@ -84,6 +85,18 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
             where = ".".join(str(x) for x in e.get("loc", ()) if x != "body") or "request"
             parts.append(f"{where}: {e.get('msg', 'invalid')}")
         return JSONResponse({"message": "invalid request: " + "; ".join(parts), "status": 422}, status_code=422)
+
+    @app.exception_handler(OperationalError)
+    async def _busy(request: Request, exc: OperationalError):
+        # SQLite's write lock outlasted the busy timeout (another writer held it), or PostgreSQL could not be
+        # reached: not a bug, and sending the request again is safe (uploads are idempotent), so 503, not 500
+        if not database_busy(exc):
+            return await _crash(request, exc)
+        log.warning("database busy or unavailable on %s %s: %s", request.method, request.url.path,
+                    str(exc.orig if exc.orig is not None else exc).strip().splitlines()[0])
+        return await _http(request, StarletteHTTPException(
+            503, "the database is busy (another writer holds its lock) or unavailable; the request did not "
+                 "complete: send it again in a moment", headers={"Retry-After": "1"}))
 
     @app.exception_handler(Exception)
     async def _crash(request: Request, exc: Exception):

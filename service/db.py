@@ -11,6 +11,7 @@ begin a plain deferred transaction and, under WAL, never wait for a writer.
 """
 from __future__ import annotations
 
+import sqlite3
 from pathlib import Path
 
 from alembic import command
@@ -20,11 +21,13 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.engine import Engine
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from .settings import Settings
 
-__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "database_label", "SchemaError"]
+__all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "database_label", "SchemaError",
+           "database_busy"]
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 READ_ONLY = "ebm_read_only"
@@ -32,6 +35,18 @@ READ_ONLY = "ebm_read_only"
 
 class SchemaError(RuntimeError):
     """The database's schema cannot be used by this version of the service."""
+
+
+def database_busy(exc: BaseException) -> bool:
+    """Whether ``exc`` is a database error that passes, not a bug: SQLite's lock held past the busy timeout
+    (``SQLITE_BUSY``/``SQLITE_LOCKED``; not its other OperationalErrors, such as "no such column"), or any
+    PostgreSQL OperationalError (the server unreachable, a lock or statement timeout)."""
+    if not isinstance(exc, OperationalError):
+        return False
+    if isinstance(exc.orig, sqlite3.Error):
+        name = getattr(exc.orig, "sqlite_errorname", "")
+        return name.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")) or "database is locked" in str(exc.orig)
+    return True
 
 
 def database_label(settings: Settings) -> str:
