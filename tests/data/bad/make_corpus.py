@@ -77,7 +77,7 @@ add("single-row.csv", csv(r=rows[:1]), "has 1 data row")
 add("header-only.csv", csv(r=[]), "has 0 data rows")
 add("empty.csv", b"", "the file is empty")
 add("binary-garbage.csv", bytes(range(256)) * 4, "holds binary data")
-add("gzip-compressed.csv", gzip.compress(csv().encode()), "holds binary data")
+add("gzip-compressed.csv", gzip.compress(csv().encode(), mtime=0), "holds binary data")
 add("latin1.csv", ("# description: caf\xe9\n" + csv()).encode("latin-1"), "is not UTF-8 text")
 add("semicolon-delimiter.csv", csv(h=header.replace(",", ";"), r=[line.replace(",", ";") for line in rows]),
     "separated by semicolons")
@@ -91,6 +91,75 @@ add("long-row.csv", csv(r=rows[:5] + [rows[5] + ",1.0"] + rows[6:]), "fields, th
 add("duplicate-column.csv", csv(h=header + ",q [rad/s]", r=[line + ",0.0" for line in rows]), "the column name appears twice")
 add("bad-metadata.csv", "# trim_seconds: soon\n" + csv(m=[line for line in meta if "trim_seconds" not in line]),
     "trim_seconds = 'soon'")
+
+# the same faults in the other two log formats: the columns of a CSV case, written as MATLAB and as Parquet
+def columns_of(text):
+    """(metadata, [(name, unit, values)]) of a CSV case, read loosely (what the file says, checked by nobody)."""
+    lines = text.splitlines()
+    md = dict(line[1:].split(":", 1) for line in lines if line.startswith("#") and ":" in line)
+    md = {k.strip(): v.strip() for k, v in md.items()}
+    body = [line for line in lines if not line.startswith("#")]
+    names = body[0].split(",")
+    data = [line.split(",") for line in body[1:]]
+    out = []
+    for j, h in enumerate(names):
+        name, _, unit = h.partition(" [")
+        cells = [r[j] for r in data]
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            values = cells
+        out.append((name, unit.rstrip("]"), values))
+    return md, out
+
+
+def as_mat(text, name):
+    import io
+
+    import numpy as np
+    from scipy.io import savemat
+
+    md, cols = columns_of(text)
+    md["maneuver"] = name
+    d = {n: (np.asarray(v, float) if all(isinstance(x, float) for x in v) else np.array(v, dtype=object))
+         for n, _, v in cols}
+    d["units"] = {n: u for n, u, _ in cols if u}
+    d["metadata"] = md
+    buf = io.BytesIO()
+    savemat(buf, d, oned_as="column", long_field_names=True)
+    return buf.getvalue()
+
+
+def as_parquet(text, name):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    md, cols = columns_of(text)
+    md["maneuver"] = name
+    arrays = [pa.array(v, pa.float64() if all(isinstance(x, float) for x in v) else pa.string()) for _, _, v in cols]
+    fields = [pa.field(f"{n} [{u}]" if u else n, a.type) for (n, u, _), a in zip(cols, arrays)]
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=md)), buf)
+    return buf.getvalue().to_pybytes()
+
+
+BOTH_FORMATS = {c["file"]: c["error"] for c in cases if c["error"] is not None and c["file"].removesuffix(".csv") in (
+    "missing-time", "missing-q", "misspelled-airspeed", "control-missing", "unknown-unit", "degrees-as-radians",
+    "inf-token", "duplicated-time", "decreasing-time", "irregular-sampling", "single-row", "text-in-number")}
+# where the binary formats word it otherwise (a whole column of text, a sample count rather than rows)
+OTHER_WORDING = {"inf-token": "row 6, column 'q': inf is not a finite number", "single-row": "has 1 sample",
+                 "text-in-number": "column 'V': holds text"}
+for name, error in BOTH_FORMATS.items():
+    text = (out / name).read_text()
+    stem = name.removesuffix(".csv")
+    error = OTHER_WORDING.get(stem, error)
+    add(f"{stem}.mat", as_mat(text, f"{stem}-mat"), error)
+    add(f"{stem}.parquet", as_parquet(text, f"{stem}-parquet"), error)
+add("good.mat", as_mat((out / "good.csv").read_text(), "good-mat"), None)
+add("good.parquet", as_parquet((out / "good.csv").read_text(), "good-parquet"), None)
+good_parquet = as_parquet((out / "good.csv").read_text(), "truncated")
+add("truncated.parquet", good_parquet[: len(good_parquet) // 2] + good_parquet[-8:], "not a readable Parquet file")
+add("hdf5-v73.mat", b"\x89HDF\r\n\x1a\n" + bytes(512), "v7.3")
 
 base = aircraft_to_dict(builtin_aircraft())
 
