@@ -158,6 +158,7 @@ def upload(campaign_id: RowId, request: Request, file: UploadFile = File(...), n
     settings = request.app.state.settings
     try:
         owned_or_404(session, caller, Campaign, campaign_id, "campaign")
+        session.rollback()  # no write lock held while the body is read
         data = _read_limited(file, settings.max_upload_bytes)
         accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name or None)
     except HTTPException as e:

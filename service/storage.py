@@ -16,12 +16,12 @@ def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def store_blob(session: Session, data: bytes, filename: str = "") -> str:
+def store_blob(session: Session, data: bytes, filename: str = "", digest: str | None = None) -> str:
     """Insert the bytes unless the same bytes are already stored (idempotent under concurrency); commits.
 
-    Returns the SHA-256 hex digest, the blob's key.
+    Returns the SHA-256 hex digest, the blob's key (``digest``: that of ``data``, computed already).
     """
-    digest = sha256_hex(data)
+    digest = sha256_hex(data) if digest is None else digest
     values = dict(sha256=digest, size=len(data), content=data, filename=filename[:255], received_at=utcnow())
     dialect = session.get_bind().dialect.name
     if dialect in ("sqlite", "postgresql"):

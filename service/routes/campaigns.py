@@ -17,7 +17,7 @@ from ..auth import Caller
 from ..deps import get_session, require
 from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
 from ..schemas import CampaignCreate, ModelAccepted, ModelCreate, UploadAccepted
-from ..storage import load_blob, store_blob
+from ..storage import load_blob, sha256_hex, store_blob
 from ._common import RowId, get_or_404, latest_job, owned_or_404
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
@@ -105,6 +105,7 @@ def upload_maneuver(campaign_id: RowId, request: Request, file: UploadFile = Fil
     """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
     settings = request.app.state.settings
     owned_or_404(session, caller, Campaign, campaign_id, "campaign")  # before reading a byte of someone else's
+    session.rollback()  # and without holding the database's write lock while the body is read
     data = _read_limited(file, settings.max_upload_bytes)
     accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name)
     if accepted.existing:
@@ -116,18 +117,26 @@ def accept_upload(session: Session, settings, caller: Caller, campaign_id: int, 
                   name: str | None) -> UploadAccepted:
     """Keep an uploaded log's bytes, parse it and queue its estimation (the API's and the pages' upload).
     ``existing`` is true when the campaign already has these bytes.  Raises HTTPException 404, 409 or 422."""
+    digest = sha256_hex(data)  # before the transaction: hashing 64 MiB takes a tenth of a second
     campaign = owned_or_404(session, caller, Campaign, campaign_id, "campaign")
     filename = (filename or "upload.csv").replace("\\", "/").rsplit("/", 1)[-1][:255]
-    digest = store_blob(session, data, filename)  # committed before anything can fail
     existing = _existing(session, campaign_id, digest)
-    if existing is not None:
+    if existing is not None:  # these bytes are a maneuver here already (so they are stored)
+        session.commit()
         return existing
     ac_row = session.get(AircraftRow, campaign.aircraft_id)
+    ac_id, ac_bytes = ac_row.id, load_blob(session, ac_row.sha256)
+    store_blob(session, data, filename, digest)  # committed before anything can fail
+    # parsed with no transaction open: SQLite's write lock is not held while the log is read (service.db)
     try:
-        aircraft = aircraft_from_bytes(load_blob(session, ac_row.sha256), f"aircraft {ac_row.id}")
+        aircraft = aircraft_from_bytes(ac_bytes, f"aircraft {ac_id}")
         m = maneuver_from_bytes(data, filename, (name or "").strip() or None, aircraft)
     except (LogError, AircraftError) as e:
         raise HTTPException(422, f"{e} (the file's bytes are stored as sha256 {digest}; nothing else was)") from None
+    existing = _existing(session, campaign_id, digest)  # the same bytes arrived in another request meanwhile
+    if existing is not None:
+        session.commit()
+        return existing
     clash = session.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == campaign_id,
                                                       ManeuverRow.name == m.name)).scalar_one_or_none()
     if clash is not None:
