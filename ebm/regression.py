@@ -47,18 +47,33 @@ derivative fitted to that spread is noise (a wild coefficient with a small
 nominal standard error: the samples are autocorrelated, and the smoothed
 regressor and coefficient share their estimation errors).  Where the data
 carry the smoothed standard deviation of a forced variable (``sigma_alpha``,
-``sigma_beta`` of :func:`ebm.coefficients.coefficient_history`), the
-variable counts as excited when its standard deviation over the subspace's
-samples is at least ``min_excitation`` (0.7) times the RMS of that sigma.
+``sigma_beta`` of :func:`ebm.coefficients.coefficient_history`), two checks
+use it, with every sample weighted by 1/sigma^2 (so that badly determined
+samples cannot hide well determined ones):
+
+* the variable counts as excited when its weighted standard deviation over
+  the subspace is at least ``min_excitation`` (0.7) times
+  ``1/sqrt(mean(1/sigma^2))``.  A forced variable that is not excited is
+  left out of the fit, with every candidate term that contains it, and the
+  fit's message says so; when no forced variable is excited the subspace is
+  reported as 'poorly excited' and not fitted.
+* a sample whose own sigma of the coefficient's primary variable (alpha for
+  CX, CZ, Cm; beta for CY, Cl, Cn: ``PRIMARY``) is above the subspace's
+  weighted spread of it over ``min_excitation`` is left out of that
+  coefficient's fit, and the message says how many.  Such a sample places
+  its coefficient at a value of the variable uncertain by more than the
+  variable moves: in a glide without input beta is not separable from the
+  vane's bias (sigma 1 deg), and one such glide added to the default
+  campaign halved Cl_beta and Cn_beta in the |beta| < 2 deg band unscreened;
+  screened, the fits equal those without the glide.
+
 The threshold is set between what was measured: glides without input (the
 default campaign's first three maneuvers flown without their inputs) give
-alpha 0.42-0.50 and beta 0.04-0.05; the excited subspaces of the default
-campaign give at least 0.9 (beta in the |beta| < 2 deg band, narrower than a
-few sigma by construction) and 1.7-15 everywhere else, so none of their fits
-changes.  A forced variable that is not excited is left out of the fit, with
-every candidate term that contains it, and the fit's message says so; when
-no forced variable is excited the subspace is reported as 'poorly excited'
-and not fitted.
+ratios of 0.43-0.45 for alpha and 0.05 for beta; the subspaces of the
+default campaign 3.3-19.  On the default
+campaign the screening leaves 465 of 1,684 samples (the elevator pumping's,
+whose beta is uncertain by 0.9 deg) out of the lateral fits of the
+|beta| < 2 deg band at alpha 2-5 deg, and changes no other fit.
 
 Lack of fit.  The smoother gives each sample's coefficient its standard
 deviation (``sigma_<coefficient>``).  Where the selected terms describe the
@@ -294,6 +309,12 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
         return Fit(coefficient, subspace, "poorly excited", n,
                    message=f"{_excitation_report(quiet, config)}: too little excitation in the subspace to identify "
                            f"any derivative; fly a maneuver that moves {' and '.join(quiet)} here")
+    data, screened = _screen(data, coefficient, quiet, config)
+    y = np.asarray(data[coefficient], dtype=float)
+    n = y.size
+    if n < config.min_samples:
+        return Fit(coefficient, subspace, "too few samples", n,
+                   message=f"{screened}; {n} samples left, at least {config.min_samples} needed")
     pool_names = [c for c in config.candidates] + list(controls) + [
         c for c in config.control_products if all(f in data for f in c.split("*"))
     ]
@@ -383,7 +404,7 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                 float((res.params[k + 1] / res.bse[k + 1]) ** 2) if res.bse[k + 1] > 0 else float("inf"))
         for k, t in enumerate(model)
     )
-    lack, notes = float("nan"), []
+    lack, notes = float("nan"), [screened] if screened else []
     if quiet:
         notes.append(f"{_excitation_report(quiet, config)}: {' and '.join(quiet)} left out of this fit, "
                      f"with every term containing {'them' if len(quiet) > 1 else 'it'}")
@@ -401,24 +422,61 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit)
 
 
+#: the variable each coefficient chiefly depends on (module docstring, "Excitation": the samples screened on it)
+PRIMARY = {"CX": "alpha", "CZ": "alpha", "Cm": "alpha", "CL": "alpha", "CD": "alpha",
+           "CY": "beta", "Cl": "beta", "Cn": "beta", "CC": "beta"}
+
+
+def _weighted_spread(data, name) -> tuple[float, float] | None:
+    """A variable's spread and sigma over the samples with a finite, positive sigma, each sample weighted by
+    1/sigma^2: (weighted standard deviation, 1/sqrt(mean(1/sigma^2))); None without such samples."""
+    sigma = data.get(f"sigma_{name}") if hasattr(data, "get") else None
+    if sigma is None or name not in data:
+        return None
+    sigma, x = np.asarray(sigma, dtype=float), np.asarray(data[name], dtype=float)
+    ok = np.isfinite(sigma) & (sigma > 0) & np.isfinite(x)
+    if not ok.any():
+        return None
+    w = 1.0 / sigma[ok] ** 2
+    mean = float(np.sum(w * x[ok]) / np.sum(w))
+    return float(np.sqrt(np.sum(w * (x[ok] - mean) ** 2) / np.sum(w))), float(1.0 / np.sqrt(np.mean(w)))
+
+
 def _unexcited(data, config: RegressionConfig) -> dict[str, tuple[float, float]]:
-    """The forced variables that are not excited (module docstring, "Excitation"): name -> (spread, sigma rms)."""
+    """The forced variables that are not excited (module docstring, "Excitation"): name -> (spread, sigma)."""
     out = {}
     for name in config.forced:
-        sigma = data.get(f"sigma_{name}") if hasattr(data, "get") else None
-        if sigma is None or name not in data:
-            continue
-        rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float)))))
-        spread = float(np.std(np.asarray(data[name], dtype=float)))
-        if np.isfinite(rms) and spread < config.min_excitation * rms:
-            out[name] = (spread, rms)
+        got = _weighted_spread(data, name)
+        if got is not None and got[0] < config.min_excitation * got[1]:
+            out[name] = got
     return out
+
+
+def _screen(data, coefficient: str, quiet, config: RegressionConfig):
+    """``data`` without the samples whose own sigma of the coefficient's primary variable is above the
+    subspace's spread of it over ``min_excitation`` (module docstring), and what was left out (or '')."""
+    name = PRIMARY.get(coefficient)
+    if name is None or name in quiet or name not in config.forced or config.min_excitation <= 0:
+        return data, ""
+    got = _weighted_spread(data, name)
+    if got is None:
+        return data, ""
+    limit = got[0] / config.min_excitation
+    out = np.asarray(data[f"sigma_{name}"], dtype=float) > limit
+    if not out.any():
+        return data, ""
+    keep = ~out
+    amount = (lambda v: f"{np.degrees(v):.3g} deg") if name in ("alpha", "beta") else (lambda v: f"{v:.3g}")
+    return ({k: np.asarray(v)[keep] for k, v in data.items()},
+            f"{int(out.sum())} of {out.size} samples left out: their {name} is uncertain by more than "
+            f"{amount(limit)} (the subspace's spread of {name}, {amount(got[0])}, over {config.min_excitation:g})")
 
 
 def _excitation_report(quiet: dict[str, tuple[float, float]], config: RegressionConfig) -> str:
     def amount(name, v):
         return f"{np.degrees(v):.3g} deg" if name in ("alpha", "beta") else f"{v:.3g}"
 
-    return "; ".join(f"{name} varies by {amount(name, spread)} (standard deviation) against its estimation sigma of "
+    return "; ".join(f"{name} varies by {amount(name, spread)} (standard deviation, samples weighted by "
+                     f"1/sigma^2) against its estimation sigma of "
                      f"{amount(name, rms)}" for name, (spread, rms) in quiet.items()) + \
         f" (at least {config.min_excitation:g} x needed)"

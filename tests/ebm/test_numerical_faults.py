@@ -74,6 +74,24 @@ def test_a_quiet_maneuver_gives_an_excitation_report_not_wild_coefficients(quiet
     assert "poorly excited" in v.message
 
 
+def test_a_quiet_glide_added_to_the_campaign_leaves_the_fits_as_they_were(quiet, default_campaign, default_run):
+    """The glide's beta is uncertain by a degree (not separable from the vane bias): in the |beta| < 2 deg
+    band its samples would pull Cl_beta and Cn_beta toward zero.  They are left out of the lateral fits,
+    which equal those of the campaign without it, within 2 SE + 20 % of the truth."""
+    from ebm.pipeline import run as run_pipeline
+
+    with_glide = run_pipeline([m.log for m in default_campaign.maneuvers] + [quiet.log], default_campaign.aircraft,
+                              holdout=["05-stall-1"])
+    sid = next(s for (s, c), f in with_glide.model.fits.items()
+               if c == "Cl" and f.status == "fitted" and "samples left out" in f.message and "01-quiet" in
+               set(with_glide.subspaces[s].maneuver.tolist()))
+    for coef in ("Cl", "Cn"):
+        got, ref = with_glide.model.fits[(sid, coef)], default_run.model.fits[(sid, coef)]
+        assert got.term("beta").value == pytest.approx(ref.term("beta").value, rel=1e-9), coef
+        truth = _true_slope(with_glide.subspaces[sid].data, coef, "beta")
+        assert abs(got.term("beta").value - truth) <= 2 * got.term("beta").se + 0.2 * abs(truth), (coef, truth)
+
+
 def test_a_maneuver_that_excites_alpha_only_leaves_beta_out_and_gets_alpha_right():
     """An elevator maneuver: alpha moves by a degree, beta by hundredths.  The fits keep alpha (Cm_alpha
     within 2 SE + 20 % of the truth), leave beta and every term with it out, and say so."""

@@ -98,6 +98,27 @@ def test_a_forced_variable_that_moves_less_than_its_sigma_is_left_out_and_with_b
     assert [t.term.name for t in plain.terms] == [t.term.name for t in off.terms]  # no sigma: no check
 
 
+def test_samples_whose_primary_variable_is_uncertain_are_left_out_of_its_fit():
+    """400 samples where beta is known to 0.001 rad and spreads over +-0.02; 200 from a glide where the true
+    beta is 0 but the estimate sits at 0.015 with a sigma of 0.03 (not separable from a vane bias).  Cl
+    depends on the true beta only (-0.08/rad).  Unscreened, the glide's samples pull the slope toward zero;
+    screened, they leave the Cl fit (said in the message) and the slope is the truth's within 3 SE, while
+    the Cm fit (primary variable alpha) keeps every sample."""
+    d, rng = _data(n=600)
+    beta_true = np.concatenate([rng.uniform(-0.02, 0.02, 400), np.zeros(200)])
+    beta_hat = np.concatenate([beta_true[:400] + rng.normal(0, 0.001, 400), np.full(200, 0.015)])
+    sigma_beta = np.concatenate([np.full(400, 0.001), np.full(200, 0.03)])
+    data = {**d, "beta": beta_hat, "sigma_beta": sigma_beta, "sigma_alpha": np.full(600, 1e-4),
+            "Cl": -0.08 * beta_true + rng.normal(0, 1e-4, 600), "Cm": -0.5 * d["alpha"] + rng.normal(0, 1e-4, 600)}
+    off = stepwise("A2", "Cl", data, RegressionConfig(min_excitation=0.0))
+    on = stepwise("A2", "Cl", data)
+    assert abs(off.term("beta").value + 0.08) > 10 * off.term("beta").se  # attenuated by the glide
+    assert on.n == 400 and "200 of 600 samples left out" in on.message and "beta is uncertain" in on.message
+    assert abs(on.term("beta").value + 0.08) < 3 * on.term("beta").se
+    cm = stepwise("A2", "Cm", data)
+    assert cm.n == 600 and "left out" not in cm.message
+
+
 def test_f_to_enter_controls_the_selection():
     """A weak term enters with a low F-to-enter and stays out with the default one."""
     d, rng = _data(n=1000)
