@@ -7,6 +7,7 @@ from datetime import datetime, timezone
 
 from sqlalchemy import Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, UniqueConstraint
 from sqlalchemy import false as sa_false
+from sqlalchemy import text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 __all__ = ["Base", "Blob", "AircraftRow", "Campaign", "ManeuverRow", "ManeuverResult", "ModelRow", "FitRow",
@@ -61,8 +62,13 @@ class AircraftRow(Base):
 
 class Campaign(Base):
     __tablename__ = "campaigns"
+    # a name is unique within its team (and among the campaigns of no team): a name taken in another team
+    # cannot be told from a free one
+    __table_args__ = (UniqueConstraint("team", "name", name="uq_campaigns_team_name"),
+                      Index("uq_campaigns_name_no_team", "name", unique=True, sqlite_where=text("team IS NULL"),
+                            postgresql_where=text("team IS NULL")))
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    name: Mapped[str] = mapped_column(String(200), unique=True)
+    name: Mapped[str] = mapped_column(String(200))
     aircraft_id: Mapped[int] = mapped_column(ForeignKey("aircraft.id"))
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     #: the owning team: only its tokens (and admin tokens of no team) see the campaign; None: every token

@@ -35,15 +35,17 @@ def create_campaign(body: CampaignCreate, caller: Caller = Depends(require(Role.
                                  f"{'no team' if team is None else 'team ' + repr(team)}")
     if caller.team is None and team is not None and caller.role != Role.admin.value:
         raise HTTPException(403, f"a campaign of team {team!r} is made by a token of that team or an admin token")
-    if session.execute(select(Campaign.id).where(Campaign.name == body.name)).first():
-        raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name")
+    same_team = Campaign.team.is_(None) if team is None else Campaign.team == team
+    where = f" in team {team!r}" if team is not None else " among the campaigns of no team"
+    if session.execute(select(Campaign.id).where(Campaign.name == body.name, same_team)).first():
+        raise HTTPException(409, f"a campaign named {body.name!r} exists{where}; choose another name")
     row = Campaign(name=body.name, aircraft_id=body.aircraft_id, created_at=utcnow(), team=team)
     session.add(row)
     try:
         session.commit()
     except IntegrityError:
         session.rollback()
-        raise HTTPException(409, f"a campaign named {body.name!r} exists; choose another name") from None
+        raise HTTPException(409, f"a campaign named {body.name!r} exists{where}; choose another name") from None
     return {"id": row.id, "team": row.team}
 
 
@@ -104,8 +106,8 @@ def upload_maneuver(campaign_id: RowId, request: Request, file: UploadFile = Fil
                     caller: Caller = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
     """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
     settings = request.app.state.settings
-    owned_or_404(session, caller, Campaign, campaign_id, "campaign")  # before reading a byte of someone else's
-    session.rollback()  # and without holding the database's write lock while the body is read
+    with request.app.state.read_sessions() as read:  # before keeping a byte of someone else's, and without
+        owned_or_404(read, caller, Campaign, campaign_id, "campaign")  # the write lock while the file is copied
     data = _read_limited(file, settings.max_upload_bytes)
     accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name)
     if accepted.existing:

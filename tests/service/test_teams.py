@@ -91,7 +91,7 @@ def test_another_teams_token_gets_the_404_of_an_id_never_made_on_every_route(cli
 
 
 def test_an_outsiders_upload_keeps_nothing(client, team_tokens, log, sessions):
-    """The 404 comes before the body is read: not even the bytes are stored."""
+    """The 404 comes before the bytes are kept: not even they are stored."""
     tok = team_tokens
     _, cid, *_ = _red_campaign(client, tok, log)
     with sessions() as s:
@@ -128,6 +128,24 @@ def test_who_may_make_a_campaign_of_which_team(client, team_tokens, log):
         assert client.get(f"{API}/campaigns/{cid_f}", headers=auth(t)).status_code == 200
     assert client.get(f"{API}/campaigns/{cid_g}", headers=auth(tok[("blue", "reader")])).status_code == 200
     assert client.get(f"{API}/campaigns/{cid_g}", headers=auth(tok[("red", "admin")])).status_code == 404
+
+
+def test_a_name_taken_in_another_team_is_free_in_mine(client, team_tokens, log):
+    """Names are unique within a team (and among campaigns of no team): another team's names cannot be probed."""
+    tok = team_tokens
+    aid, *_ = _red_campaign(client, tok, log)
+
+    def make(token, name, **team):
+        return client.post(f"{API}/campaigns", json={"name": name, "aircraft_id": aid, **team}, headers=auth(token))
+
+    r = make(tok[("blue", "uploader")], "red flight 1")
+    assert r.status_code == 201 and r.json()["team"] == "blue", r.text
+    r = make(tok[(None, "uploader")], "red flight 1")
+    assert r.status_code == 201 and r.json()["team"] is None, r.text
+    for token, where in ((tok[("red", "uploader")], "in team 'red'"), (tok[("blue", "admin")], "in team 'blue'"),
+                         (tok[(None, "admin")], "among the campaigns of no team")):
+        r = make(token, "red flight 1")
+        assert r.status_code == 409 and where in r.json()["message"], r.text
 
 
 def test_the_pages_list_and_open_only_what_the_team_sees(client, team_tokens, log):
