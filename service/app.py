@@ -21,10 +21,67 @@ from .schemas import ERROR_RESPONSES
 from .settings import Settings
 from .worker import Worker
 
-__all__ = ["create_app", "API_PREFIX"]
+__all__ = ["create_app", "API_PREFIX", "BodyLimit"]
 
 API_PREFIX = "/api/v1"
+#: what a request body may carry beyond the upload limit: the multipart envelope and its form fields
+BODY_OVERHEAD = 1 << 20
 log = logging.getLogger("ebm.service")
+
+
+class BodyLimit:
+    """ASGI middleware: a request body over ``limit`` bytes gets a 413 JSON answer before the body is read
+    (a Content-Length over it) or as soon as it is (a body sent in chunks), so nobody, with a token or not,
+    can make the server spool more than that.  The routes check the uploaded file's own size again."""
+
+    def __init__(self, app, limit: int):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = dict(scope.get("headers") or ()).get(b"content-length")
+        if length is not None and length.isdigit() and int(length) > self.limit:
+            return await self._refuse(send, int(length))
+        seen, refused, replaced = 0, False, False
+
+        async def counted():
+            nonlocal seen, refused
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.limit:
+                    refused = True
+                    raise _TooLarge()  # the form parser turns this into an error answer, replaced below
+            return message
+
+        async def answer(message):
+            nonlocal replaced
+            if refused:  # whatever the app answers to the cut-off body, the client gets the 413
+                if not replaced and message["type"] == "http.response.start":
+                    replaced = True
+                    await self._refuse(send, seen)
+                return
+            await send(message)
+
+        try:
+            await self.app(scope, counted, answer)
+        except Exception:
+            if not refused:
+                raise
+        if refused and not replaced:
+            await self._refuse(send, seen)
+
+    async def _refuse(self, send, size: int):
+        body = JSONResponse({"message": f"the request body ({size} bytes or more) is larger than the limit of "
+                                        f"{self.limit} bytes (EBM_MAX_UPLOAD_BYTES and 1 MiB for the form)",
+                             "status": 413}, status_code=413)
+        await send({"type": "http.response.start", "status": 413, "headers": body.raw_headers})
+        await send({"type": "http.response.body", "body": body.body})
+
+
+class _TooLarge(Exception):
+    pass
 
 
 def create_app(settings: Settings | None = None, *, embedded_worker: bool | None = None) -> FastAPI:
@@ -58,6 +115,7 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
                   description="Upload maneuver logs, estimate them (EKF + modified Bryson-Frazier smoother) in a "
                               "durable queue, identify coefficient models per alpha/beta subspace and query them.")
     app.state.settings = settings
+    app.add_middleware(BodyLimit, limit=settings.max_upload_bytes + BODY_OVERHEAD)
 
     @app.exception_handler(pages.LoginRequired)
     async def _login(request: Request, exc: pages.LoginRequired):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import HTTPException, Request
 from sqlalchemy.orm import Session
 
 from .auth import Caller, allows, lookup_token
@@ -30,14 +30,15 @@ def require(role: Role):
     """A dependency that admits tokens of ``role`` or above (401 without a valid token, 403 below the role);
     its value is the :class:`~service.auth.Caller`."""
 
-    def check(request: Request, session: Session = Depends(get_session)) -> Caller:
+    def check(request: Request) -> Caller:
         header = request.headers.get("authorization", "")
         scheme, _, token = header.partition(" ")
         if scheme.lower() != "bearer" or not token.strip():
             raise HTTPException(401, "missing bearer token: send 'Authorization: Bearer <token>' "
                                      "(an admin makes one with 'ebm token create --role reader')",
                                 headers={"WWW-Authenticate": "Bearer"})
-        row = lookup_token(session, token.strip())
+        with request.app.state.read_sessions() as session:  # a read: never SQLite's write lock, even for a POST
+            row = lookup_token(session, token.strip())
         if row is None:
             raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
         if not allows(row.role, role):

@@ -48,9 +48,10 @@ def page_role(role: Role):
     """A dependency that admits a cookie token of ``role`` or above (login page without one, 403 below);
     its value is the :class:`~service.auth.Caller`, whose team limits the campaigns it sees."""
 
-    def check(request: Request, session: Session = Depends(get_session)) -> Caller:
+    def check(request: Request) -> Caller:
         token = request.cookies.get(COOKIE, "")
-        row = lookup_token(session, token) if token else None
+        with request.app.state.read_sessions() as session:  # a read: never SQLite's write lock
+            row = lookup_token(session, token) if token else None
         if row is None:
             raise LoginRequired(request.url.path)
         if not allows(row.role, role):
@@ -157,8 +158,8 @@ def upload(campaign_id: RowId, request: Request, file: UploadFile = File(...), n
            caller: Caller = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
     settings = request.app.state.settings
     try:
-        owned_or_404(session, caller, Campaign, campaign_id, "campaign")
-        session.rollback()  # no write lock held while the body is read
+        with request.app.state.read_sessions() as read:  # no write lock held while the file is copied
+            owned_or_404(read, caller, Campaign, campaign_id, "campaign")
         data = _read_limited(file, settings.max_upload_bytes)
         accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name or None)
     except HTTPException as e:

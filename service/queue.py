@@ -145,7 +145,8 @@ def requeue_expired(session: Session, now: datetime | None = None) -> tuple[list
                 requeued.append(job_id)
         else:
             why = (f"gave up after {attempts} attempts: each time the worker's lease expired before it finished "
-                   f"(last worker {worker}; it was killed or hung)")
+                   f"(last worker {worker}: it was killed or hung, or the database stayed busy past its timeout; the "
+                   f"worker's log says which)")
             n = session.execute(update(Job).where(still).values(
                 state=JobState.failed.value, error=why, finished_at=now, lease_expires_at=None, stage="failed")).rowcount
             if n:

@@ -24,7 +24,7 @@ class CampaignCreate(BaseModel):
 class ModelOptions(BaseModel):
     """Stepwise-regression settings (ebm.regression's defaults)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     f_enter: float = Field(default=_RC.f_enter, gt=0, description="partial F a candidate needs to enter")
     f_remove: float = Field(default=_RC.f_remove, gt=0, description="partial F below which a term leaves")
     max_lack_of_fit: float = Field(default=_RC.max_lack_of_fit, gt=0,

@@ -157,6 +157,21 @@ def test_oversized_upload_is_413(client, tokens, campaign, settings):
     assert r.status_code == 413 and "limit" in r.json()["message"]
 
 
+def test_a_body_far_over_the_limit_is_refused_before_anything_even_without_a_token(client, tokens, campaign,
+                                                                                  settings, sessions):
+    """The 413 comes before authentication and before the form is parsed, so no one can make the server
+    spool more than the limit; nothing is stored."""
+    cid = _setup(client, tokens, campaign)
+    with sessions() as s:
+        before = s.execute(select(func.count()).select_from(Blob)).scalar_one()
+    big = b"#" * (settings.max_upload_bytes + (2 << 20))
+    for headers in ({}, auth(tokens["uploader"])):
+        r = client.post(f"{API}/campaigns/{cid}/maneuvers", files={"file": ("big.csv", big)}, headers=headers)
+        assert r.status_code == 413 and "larger than the limit" in r.json()["message"], r.text
+    with sessions() as s:
+        assert s.execute(select(func.count()).select_from(Blob)).scalar_one() == before
+
+
 def test_a_model_waits_for_the_campaigns_estimates(client, tokens, worker, sessions, campaign, logs):
     """A model job claimed while an estimate of its campaign is running is given back, not run, not charged."""
     cid = _setup(client, tokens, campaign)

@@ -16,6 +16,8 @@ from sqlalchemy import inspect, text
 
 import service.routes
 from service.app import API_PREFIX
+from service.auth import create_token
+from service.models import Role
 
 from .conftest import auth
 
@@ -73,9 +75,19 @@ def test_no_route_hidden_from_the_schema(client):
     assert declared <= set(_operations(client)), declared - set(_operations(client))
 
 
-def test_health_needs_no_token(client):
+def test_health_needs_no_token_and_shows_the_queue_only_to_a_site_admin(client, sessions):
+    """Without a token, or with one of a team or below admin: only the liveness (the queue's counts would
+    tell of other teams' work); a teamless admin token also gets the counts."""
     r = client.get(f"{API_PREFIX}/health")
-    assert r.status_code == 200, r.text
+    assert r.status_code == 200 and r.json() == {"status": "ok"}, r.text
+    with sessions() as s:
+        tokens = {(role, team): create_token(s, role, team=team) for role in Role for team in (None, "red")}
+    for (role, team), tok in tokens.items():
+        got = client.get(f"{API_PREFIX}/health", headers={"Authorization": f"Bearer {tok}"}).json()
+        if role == Role.admin and team is None:
+            assert set(got) == {"status", "schema_revision", "embedded_worker", "jobs"}, got
+        else:
+            assert got == {"status": "ok"}, (role, team, got)
 
 
 @pytest.mark.parametrize("header", [
