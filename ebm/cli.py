@@ -8,6 +8,7 @@ own subcommands.  Errors are one line on stderr with a non-zero exit status
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -71,6 +72,8 @@ on the same logs.
 A file that cannot be read, a maneuver that cannot be estimated (whatever the
 error) or whose filter diverges is reported and left out; the batch goes on,
 and ends with a summary of every failure (which file, why) and exit status 1.
+The exit status is 1 too when the model has no fit for some coefficient in any
+subspace (it then is not flown; the reason is printed).
 
 Writes the results folder of 'ebm run' (see 'ebm run --help'), without the
 figures unless --figures, and without the diagnosis (run 'ebm diagnose OUT'
@@ -85,7 +88,7 @@ The whole EBM method on a set of maneuver logs of one aircraft:
    sorted into the alpha/beta subspaces of the paper's Table 1 (the aircraft
    file's grid; negative sideslip folded onto |beta| with the lateral
    quantities mirrored) and each coefficient is fitted per subspace by
-   stepwise regression with partial F-tests (alpha and beta always in);
+   stepwise regression with partial F-tests (alpha and beta always in where they are excited);
 3. validation: the identified model flies each maneuver's logged controls
    from its smoothed initial state (6-DOF), and the predicted measurements are
    compared with the recording (RMS, Theil U, R^2 per channel).
@@ -774,6 +777,10 @@ def _run(args) -> int:
                           "(else the stepwise search can cycle)")
     if not args.max_lack_of_fit > 0:
         raise _UsageError(f"--max-lack-of-fit {args.max_lack_of_fit:g}: must be positive")
+    for flag, value in (("--f-enter", args.f_enter), ("--f-remove", args.f_remove),
+                        ("--max-lack-of-fit", args.max_lack_of_fit), ("--min-excitation", args.min_excitation)):
+        if not math.isfinite(value):
+            raise _UsageError(f"{flag} {value:g}: must be a finite number")
     if not args.min_excitation >= 0:
         raise _UsageError(f"--min-excitation {args.min_excitation:g}: must be 0 or more")
     config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit,
@@ -837,7 +844,7 @@ def _batch(args) -> int:
     held = sum(sh.name in args.holdout for sh in result.smoothed)
     say(f"\n{len(result.smoothed)} of {len(paths)} maneuvers estimated, {len(result.smoothed) - held} modeled; "
         f"results in {out}")
-    return 1 if failures else 0
+    return 1 if failures or result.model.unfitted() else 0
 
 
 def _convert(args) -> int:

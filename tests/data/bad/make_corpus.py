@@ -127,7 +127,8 @@ def as_mat(text, name):
     d["metadata"] = md
     buf = io.BytesIO()
     savemat(buf, d, oned_as="column", long_field_names=True)
-    return buf.getvalue()
+    data = buf.getvalue()  # its 116-byte text header holds the time of writing: fixed, so the bytes repeat
+    return b"MATLAB 5.0 MAT-file, written by tests/data/bad/make_corpus.py".ljust(116) + data[116:]
 
 
 def as_parquet(text, name):
