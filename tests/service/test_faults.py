@@ -7,7 +7,6 @@ Afterwards every accepted upload is stored with its SHA-256 verified, every job 
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import socket
 import sqlite3
@@ -236,8 +235,11 @@ def test_worker_sigkilled_mid_job_its_job_is_requeued_and_finished_by_a_new_work
     procs.append(a)
     campaign, files = logs
     c, cid = prepare(server, campaign, _bearer(admin))
+    accepted = {}  # maneuver id -> the SHA-256 of what was sent, as the client saw it accepted
     for item in files[:3]:
-        assert _upload(c, cid, item).status_code == 202
+        r = _upload(c, cid, item)
+        assert r.status_code == 202, r.text
+        accepted[r.json()["maneuver_id"]] = sha256_hex(item[1])
     # a model job runs for seconds (its report draws figures): long enough to be caught running
     model = c.post(f"/campaigns/{cid}/models", json={})
     assert model.status_code == 202, model.text
@@ -257,8 +259,8 @@ def test_worker_sigkilled_mid_job_its_job_is_requeued_and_finished_by_a_new_work
     fits = c.get(f"/models/{model.json()['model_id']}/coefficients?coefficient=Cm").json()["fits"]
     assert fits
     assert b.proc.poll() is None
-    _check_store(data, cid, {m["id"]: m["sha256"] for m in c.get(f"/campaigns/{cid}").json()["maneuvers"]},
-                 {sha256_hex(d): d for _, d in files})
+    assert {m["id"] for m in c.get(f"/campaigns/{cid}").json()["maneuvers"]} == set(accepted)
+    _check_store(data, cid, accepted, {sha256_hex(d): d for _, d in files})
     b.stop()
     server.stop()
     _sqlite_checks(data)
@@ -550,7 +552,8 @@ def test_busy_postgresql_requests_wait_for_a_table_lock_and_succeed(tmp_path, lo
     server.start()
     campaign, files = logs
     c, cid = prepare(server, campaign, _bearer(admin))
-    assert _upload(c, cid, files[0]).status_code == 202
+    first = _upload(c, cid, files[0])
+    assert first.status_code == 202, first.text
     wait_all_done(c, cid, timeout=60)
     libpq = postgres_url.replace("postgresql+psycopg://", "postgresql://")
     lock = HeldLock(libpq, 3.0, postgres=True)
@@ -566,11 +569,11 @@ def test_busy_postgresql_requests_wait_for_a_table_lock_and_succeed(tmp_path, lo
     for r, waited in [*answers, read]:
         assert r.status_code in (200, 202), r.text
         assert waited > 1.0, waited  # they waited for the lock, then went on
-    accepted = {r.json()["maneuver_id"]: r.json()["sha256"] for r, _ in answers}
+    # what the client saw accepted, with the hash of what it sent (not what the server says it stored)
+    accepted = {first.json()["maneuver_id"]: sha256_hex(files[0][1])}
+    accepted.update({r.json()["maneuver_id"]: sha256_hex(item[1]) for (r, _), item in zip(answers, files[1:3])})
     wait_all_done(c, cid, timeout=60)
     _check_settled(c, cid, data, postgres_url)
-    camp = c.get(f"/campaigns/{cid}").json()
-    accepted.update({m["id"]: m["sha256"] for m in camp["maneuvers"]})
+    assert {m["id"] for m in c.get(f"/campaigns/{cid}").json()["maneuvers"]} == set(accepted)
     _check_store(data, cid, accepted, {sha256_hex(d): d for _, d in files}, database_url=postgres_url)
     assert server.proc.poll() is None
-    assert hashlib.sha256(files[1][1]).hexdigest() in accepted.values()
