@@ -12,6 +12,7 @@ begin a plain deferred transaction and, under WAL, never wait for a writer.
 from __future__ import annotations
 
 import sqlite3
+import threading
 from pathlib import Path
 
 from alembic import command
@@ -31,6 +32,7 @@ __all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "dat
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 READ_ONLY = "ebm_read_only"
+_HOLDS_WRITE_LOCK = "ebm_holds_write_lock"
 
 
 class SchemaError(RuntimeError):
@@ -76,9 +78,42 @@ def make_engine(settings: Settings) -> Engine:
             cur.execute("PRAGMA synchronous=NORMAL")
             cur.close()
 
+        # this process's writers queue on a lock of their own before BEGIN IMMEDIATE: a waiter is woken the
+        # moment the writer before it is done, where SQLite's busy handler polls in sleeps of up to 100 ms
+        # (the tail of concurrent uploads).  Other processes still meet at SQLite's lock; a wait here is
+        # bounded by the busy timeout, after which BEGIN IMMEDIATE waits as it would without the lock.
+        writers = threading.Lock()
+
+        def _release(info) -> None:
+            if info.pop(_HOLDS_WRITE_LOCK, False):
+                writers.release()
+
         @event.listens_for(engine, "begin")
         def _begin(conn):
-            conn.exec_driver_sql("BEGIN" if conn.get_execution_options().get(READ_ONLY) else "BEGIN IMMEDIATE")
+            if conn.get_execution_options().get(READ_ONLY):
+                conn.exec_driver_sql("BEGIN")
+                return
+            if writers.acquire(timeout=busy / 1000 if busy > 0 else -1):
+                conn.info[_HOLDS_WRITE_LOCK] = True
+            try:
+                conn.exec_driver_sql("BEGIN IMMEDIATE")
+            except BaseException:
+                _release(conn.info)
+                raise
+
+        @event.listens_for(engine, "commit")
+        @event.listens_for(engine, "rollback")
+        def _end(conn):
+            if not conn.invalidated:  # an invalidated one released at its invalidation (and has no info now)
+                _release(conn.info)
+
+        @event.listens_for(engine, "checkin")
+        def _checkin(dbapi_conn, record):  # a transaction that ended without commit or rollback events
+            _release(record.info)
+
+        @event.listens_for(engine, "invalidate")
+        def _invalidate(dbapi_conn, record, exc):  # the connection thrown away (its info with it)
+            _release(record.info)
 
         return engine
     return create_engine(settings.database_url, pool_pre_ping=True)
