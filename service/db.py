@@ -5,7 +5,10 @@ instead of failing) and foreign keys on every connection.  A session that may
 write begins its transaction ``IMMEDIATE``, taking the write lock at once, so
 a read-then-write transaction can never fail half way with ``SQLITE_BUSY``
 (the lock cannot be upgraded under WAL once another writer has committed);
-every such transaction is short (no computation runs inside one).  Sessions
+every such transaction is short (no computation runs inside one).  Within one
+process the writers first queue on a lock of their own, which lets the next
+one in the moment a transaction ends (SQLite's busy handler polls in sleeps of
+up to 100 ms; other processes still meet there).  Sessions
 from ``make_sessionmaker(engine, read_only=True)`` (the API's GET requests)
 begin a plain deferred transaction and, under WAL, never wait for a writer.
 """
