@@ -39,13 +39,14 @@ class Caller:
     role: str
     team: str | None = None
 
+    @property
+    def sees_everything(self) -> bool:
+        """An admin token of no team: the site's administrator."""
+        return self.team is None and self.role == Role.admin.value
+
     def sees(self, campaign_team: str | None) -> bool:
         """Whether this token may see a campaign of ``campaign_team``."""
-        if campaign_team is None:
-            return True
-        if self.team is None:
-            return self.role == Role.admin.value
-        return self.team == campaign_team
+        return campaign_team is None or self.sees_everything or self.team == campaign_team
 
 
 def _hash(token: str) -> str:

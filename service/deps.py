@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from .auth import Caller, allows, lookup_token
 from .models import Role
 
-__all__ = ["get_session", "require"]
+__all__ = ["get_session", "require", "bearer_token", "caller_of"]
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -26,23 +26,37 @@ _WHAT = {Role.reader: "reading", Role.uploader: "uploading logs, creating campai
          Role.admin: "registering aircraft"}
 
 
+def bearer_token(request: Request) -> str:
+    """The token of the request's ``Authorization: Bearer`` header, or ''."""
+    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    return token.strip() if scheme.lower() == "bearer" else ""
+
+
+def caller_of(request: Request, token: str) -> Caller | None:
+    """The :class:`~service.auth.Caller` of a stored, unrevoked ``token`` (None for '' or an unknown one),
+    looked up on a read session: never SQLite's write lock, even for a POST."""
+    if not token:
+        return None
+    with request.app.state.read_sessions() as session:
+        row = lookup_token(session, token)
+        return None if row is None else Caller(row.role, row.team)
+
+
 def require(role: Role):
     """A dependency that admits tokens of ``role`` or above (401 without a valid token, 403 below the role);
     its value is the :class:`~service.auth.Caller`."""
 
     def check(request: Request) -> Caller:
-        header = request.headers.get("authorization", "")
-        scheme, _, token = header.partition(" ")
-        if scheme.lower() != "bearer" or not token.strip():
+        token = bearer_token(request)
+        if not token:
             raise HTTPException(401, "missing bearer token: send 'Authorization: Bearer <token>' "
                                      "(an admin makes one with 'ebm token create --role reader')",
                                 headers={"WWW-Authenticate": "Bearer"})
-        with request.app.state.read_sessions() as session:  # a read: never SQLite's write lock, even for a POST
-            row = lookup_token(session, token.strip())
-        if row is None:
+        caller = caller_of(request, token)
+        if caller is None:
             raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
-        if not allows(row.role, role):
-            raise HTTPException(403, f"this token's role is {row.role}; {_WHAT[role]} needs {role.value} or above")
-        return Caller(row.role, row.team)
+        if not allows(caller.role, role):
+            raise HTTPException(403, f"this token's role is {caller.role}; {_WHAT[role]} needs {role.value} or above")
+        return caller
 
     return check

@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from .auth import Caller, allows, lookup_token
 from .convert import coefficients_of, fit_public, utc
-from .deps import get_session
+from .deps import caller_of, get_session
 from .models import AircraftRow, Campaign, FitRow, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role
 from .routes._common import RowId, latest_job, owned_or_404
 from .routes.campaigns import _read_limited, accept_upload, queue_model
@@ -49,14 +49,12 @@ def page_role(role: Role):
     its value is the :class:`~service.auth.Caller`, whose team limits the campaigns it sees."""
 
     def check(request: Request) -> Caller:
-        token = request.cookies.get(COOKIE, "")
-        with request.app.state.read_sessions() as session:  # a read: never SQLite's write lock
-            row = lookup_token(session, token) if token else None
-        if row is None:
+        caller = caller_of(request, request.cookies.get(COOKIE, ""))
+        if caller is None:
             raise LoginRequired(request.url.path)
-        if not allows(row.role, role):
-            raise HTTPException(403, f"this token's role is {row.role}; this needs {role.value} or above")
-        return Caller(row.role, row.team)
+        if not allows(caller.role, role):
+            raise HTTPException(403, f"this token's role is {caller.role}; this needs {role.value} or above")
+        return caller
 
     return check
 

@@ -4,9 +4,8 @@ from fastapi import APIRouter, Depends, Request
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from ..auth import lookup_token
-from ..deps import get_session
-from ..models import Job, Role
+from ..deps import bearer_token, caller_of, get_session
+from ..models import Job
 
 router = APIRouter(tags=["health"])
 
@@ -17,9 +16,8 @@ def health(request: Request, session: Session = Depends(get_session)) -> dict:
     schema revision, whether a worker is embedded, and the queue's jobs per state: other tokens would learn
     of other teams' work from them."""
     out = {"status": "ok"}
-    scheme, _, token = request.headers.get("authorization", "").partition(" ")
-    row = lookup_token(session, token.strip()) if scheme.lower() == "bearer" and token.strip() else None
-    if row is not None and row.role == Role.admin.value and row.team is None:
+    caller = caller_of(request, bearer_token(request))
+    if caller is not None and caller.sees_everything:
         counts = dict(session.execute(select(Job.state, func.count()).group_by(Job.state)).all())
         out.update(schema_revision=request.app.state.schema_revision,
                    embedded_worker=request.app.state.worker_thread is not None, jobs=counts)
