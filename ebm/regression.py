@@ -58,7 +58,7 @@ samples cannot hide well determined ones):
   fit's message says so; when no forced variable is excited the subspace is
   reported as 'poorly excited' and not fitted.
 * a sample whose own sigma of the coefficient's primary variable (alpha for
-  CX, CZ, Cm; beta for CY, Cl, Cn: ``PRIMARY``) is above the subspace's
+  CX, CZ, Cm; beta for CY, Cl, Cn: :func:`primary_variable`) is above the subspace's
   weighted spread of it over ``min_excitation`` is left out of that
   coefficient's fit, and the message says how many.  Such a sample places
   its coefficient at a value of the variable uncertain by more than the
@@ -95,6 +95,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 from scipy.linalg import lapack
+
+from .coefficients import LATERAL_ODD
 
 __all__ = ["Term", "TermFit", "Fit", "RegressionConfig", "stepwise", "ols", "design", "DEFAULT_CANDIDATES"]
 
@@ -422,9 +424,14 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit)
 
 
-#: the variable each coefficient chiefly depends on (module docstring, "Excitation": the samples screened on it)
-PRIMARY = {"CX": "alpha", "CZ": "alpha", "Cm": "alpha", "CL": "alpha", "CD": "alpha",
-           "CY": "beta", "Cl": "beta", "Cn": "beta", "CC": "beta"}
+def primary_variable(coefficient: str) -> str:
+    """The variable a coefficient chiefly depends on (module docstring, "Excitation": the samples screened on
+    it): beta for the lateral ones (odd in sideslip: CY, Cl, Cn, CC), alpha for the rest."""
+    return "beta" if coefficient in LATERAL_ODD else "alpha"
+
+
+def _amount(name: str, v: float) -> str:
+    return f"{np.degrees(v):.3g} deg" if name in ("alpha", "beta") else f"{v:.3g}"
 
 
 def _weighted_spread(data, name) -> tuple[float, float] | None:
@@ -455,8 +462,8 @@ def _unexcited(data, config: RegressionConfig) -> dict[str, tuple[float, float]]
 def _screen(data, coefficient: str, quiet, config: RegressionConfig):
     """``data`` without the samples whose own sigma of the coefficient's primary variable is above the
     subspace's spread of it over ``min_excitation`` (module docstring), and what was left out (or '')."""
-    name = PRIMARY.get(coefficient)
-    if name is None or name in quiet or name not in config.forced or config.min_excitation <= 0:
+    name = primary_variable(coefficient)
+    if name in quiet or name not in config.forced or config.min_excitation <= 0:
         return data, ""
     got = _weighted_spread(data, name)
     if got is None:
@@ -466,17 +473,14 @@ def _screen(data, coefficient: str, quiet, config: RegressionConfig):
     if not out.any():
         return data, ""
     keep = ~out
-    amount = (lambda v: f"{np.degrees(v):.3g} deg") if name in ("alpha", "beta") else (lambda v: f"{v:.3g}")
     return ({k: np.asarray(v)[keep] for k, v in data.items()},
             f"{int(out.sum())} of {out.size} samples left out: their {name} is uncertain by more than "
-            f"{amount(limit)} (the subspace's spread of {name}, {amount(got[0])}, over {config.min_excitation:g})")
+            f"{_amount(name, limit)} (the subspace's spread of {name}, {_amount(name, got[0])}, over "
+            f"{config.min_excitation:g})")
 
 
 def _excitation_report(quiet: dict[str, tuple[float, float]], config: RegressionConfig) -> str:
-    def amount(name, v):
-        return f"{np.degrees(v):.3g} deg" if name in ("alpha", "beta") else f"{v:.3g}"
-
-    return "; ".join(f"{name} varies by {amount(name, spread)} (standard deviation, samples weighted by "
+    return "; ".join(f"{name} varies by {_amount(name, spread)} (standard deviation, samples weighted by "
                      f"1/sigma^2) against its estimation sigma of "
-                     f"{amount(name, rms)}" for name, (spread, rms) in quiet.items()) + \
+                     f"{_amount(name, rms)}" for name, (spread, rms) in quiet.items()) + \
         f" (at least {config.min_excitation:g} x needed)"
