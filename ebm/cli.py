@@ -501,7 +501,7 @@ def _service_db():
     from pydantic import ValidationError
     from sqlalchemy.exc import OperationalError
 
-    from service.db import SchemaError, database_label, make_engine, make_sessionmaker, migrate
+    from service.db import SchemaError, database_label, error_line, make_engine, make_sessionmaker, migrate
     from service.settings import Settings
 
     try:
@@ -515,8 +515,7 @@ def _service_db():
     except SchemaError as e:
         raise _UsageError(str(e)) from None
     except OperationalError as e:
-        raise _UsageError(f"cannot open the database {database_label(settings)}: "
-                          f"{str(e.orig).strip().splitlines()[0] if e.orig else e}") from None
+        raise _UsageError(f"cannot open the database {database_label(settings)}: {error_line(e)}") from None
     return settings, engine, make_sessionmaker(engine)
 
 

@@ -15,7 +15,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import pages
-from .db import database_busy, make_engine, make_sessionmaker, migrate
+from .db import database_busy, error_line, make_engine, make_sessionmaker, migrate
 from .routes import aircraft, campaigns, health, jobs, maneuvers, models
 from .schemas import ERROR_RESPONSES
 from .settings import Settings
@@ -150,8 +150,7 @@ def create_app(settings: Settings | None = None, *, embedded_worker: bool | None
         # reached: not a bug, and sending the request again is safe (uploads are idempotent), so 503, not 500
         if not database_busy(exc):
             return await _crash(request, exc)
-        log.warning("database busy or unavailable on %s %s: %s", request.method, request.url.path,
-                    str(exc.orig if exc.orig is not None else exc).strip().splitlines()[0])
+        log.warning("database busy or unavailable on %s %s: %s", request.method, request.url.path, error_line(exc))
         return await _http(request, StarletteHTTPException(
             503, "the database is busy (another writer holds its lock) or unavailable; the request did not "
                  "complete: send it again in a moment", headers={"Retry-After": "1"}))

@@ -31,7 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from .settings import Settings
 
 __all__ = ["make_engine", "make_sessionmaker", "migrate", "alembic_config", "database_label", "SchemaError",
-           "database_busy"]
+           "database_busy", "error_line"]
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 READ_ONLY = "ebm_read_only"
@@ -52,6 +52,13 @@ def database_busy(exc: BaseException) -> bool:
         name = getattr(exc.orig, "sqlite_errorname", "")
         return name.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")) or "database is locked" in str(exc.orig)
     return True
+
+
+def error_line(exc: BaseException) -> str:
+    """The first line of a database error: the driver's own message, without SQLAlchemy's statement and
+    background link."""
+    text = str(getattr(exc, "orig", None) or exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def database_label(settings: Settings) -> str:

@@ -29,7 +29,7 @@ from ebm.regression import RegressionConfig
 from ebm.threads import one_blas_thread
 
 from . import queue
-from .db import database_busy
+from .db import database_busy, error_line
 from .convert import aircraft_from_bytes, dumps, estimation_row, maneuver_from_bytes, model_rows, report_html
 from .models import (
     AircraftRow,
@@ -133,7 +133,7 @@ class Worker:
             if database_busy(e):  # not the job's fault (the database was locked past the busy timeout, or away):
                 # not failed; it stays claimed until its lease expires, then it runs again (max_attempts bounds it)
                 log.warning("job %s: database busy or unavailable (%s); it runs again when its lease expires",
-                            job.id, str(e.orig if e.orig is not None else e).strip().splitlines()[0])
+                            job.id, error_line(e))
                 return
             log.error("job %s failed:\n%s", job.id, traceback.format_exc())
             beat.stop()
