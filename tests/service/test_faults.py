@@ -225,16 +225,24 @@ def _busy_or_ok(r: httpx.Response) -> bool:
 
 # --- 1. a worker SIGKILLed mid-job ---------------------------------------------------------------------------
 
-def test_worker_sigkilled_mid_job_its_job_is_requeued_and_finished_by_a_new_worker(tmp_path, logs, procs):
+def _server_and_worker(tmp_path: Path, procs, logs, worker_log: str, **env):
+    """``ebm serve --no-worker`` (with the extra environment ``env``) and one ``ebm worker`` process on a new
+    data folder, with a campaign made: (data folder, server, worker, client, campaign id, files)."""
     data = tmp_path / "data"
     server = Server(data, lease_seconds=3.0, worker=False)
+    server.env.update(env)
     procs.append(server)
     admin = server.token("admin")
     server.start()
-    a = WorkerProcess(server.env, tmp_path / "worker-a.log")
-    procs.append(a)
+    worker = WorkerProcess(server.env, tmp_path / worker_log)
+    procs.append(worker)
     campaign, files = logs
     c, cid = prepare(server, campaign, _bearer(admin))
+    return data, server, worker, c, cid, files
+
+
+def test_worker_sigkilled_mid_job_its_job_is_requeued_and_finished_by_a_new_worker(tmp_path, logs, procs):
+    data, server, a, c, cid, files = _server_and_worker(tmp_path, procs, logs, "worker-a.log")
     accepted = {}  # maneuver id -> the SHA-256 of what was sent, as the client saw it accepted
     for item in files[:3]:
         r = _upload(c, cid, item)
@@ -427,16 +435,8 @@ def test_busy_sqlite_requests_wait_or_get_503_and_nothing_is_lost(tmp_path, logs
 
 
 def test_worker_survives_a_busy_sqlite_database_and_its_jobs_succeed(tmp_path, logs, procs):
-    data = tmp_path / "data"
-    server = Server(data, lease_seconds=3.0, worker=False)
-    server.env["EBM_SQLITE_BUSY_TIMEOUT_MS"] = str(BUSY_MS)
-    procs.append(server)
-    admin = server.token("admin")
-    server.start()
-    w = WorkerProcess(server.env, tmp_path / "worker.log")
-    procs.append(w)
-    campaign, files = logs
-    c, cid = prepare(server, campaign, _bearer(admin))
+    data, server, w, c, cid, files = _server_and_worker(tmp_path, procs, logs, "worker.log",
+                                                        EBM_SQLITE_BUSY_TIMEOUT_MS=str(BUSY_MS))
     for item in files[:3]:
         assert _upload(c, cid, item).status_code == 202
     model = c.post(f"/campaigns/{cid}/models", json={})
