@@ -23,7 +23,7 @@ from .convert import coefficients_of, fit_public, utc
 from .deps import caller_of, get_session
 from .models import AircraftRow, Campaign, FitRow, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role
 from .routes._common import RowId, latest_job, owned_or_404
-from .routes.campaigns import _read_limited, accept_upload, queue_model
+from .routes.campaigns import accept_upload, queue_model, read_upload
 from .schemas import ModelCreate
 
 __all__ = ["router", "COOKIE", "LoginRequired"]
@@ -156,9 +156,7 @@ def upload(campaign_id: RowId, request: Request, file: UploadFile = File(...), n
            caller: Caller = Depends(page_role(Role.uploader)), session: Session = Depends(get_session)):
     settings = request.app.state.settings
     try:
-        with request.app.state.read_sessions() as read:  # no write lock held while the file is copied
-            owned_or_404(read, caller, Campaign, campaign_id, "campaign")
-        data = _read_limited(file, settings.max_upload_bytes)
+        data = read_upload(request, caller, campaign_id, file)
         accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name or None)
     except HTTPException as e:
         return _campaign_error(request, session, campaign_id, caller, e)

@@ -106,13 +106,20 @@ def upload_maneuver(campaign_id: RowId, request: Request, file: UploadFile = Fil
                     caller: Caller = Depends(require(Role.uploader)), session: Session = Depends(get_session)):
     """Store the log's bytes first, then parse it and queue its estimation: 202 ``{maneuver_id, job_id}``."""
     settings = request.app.state.settings
-    with request.app.state.read_sessions() as read:  # before keeping a byte of someone else's, and without
-        owned_or_404(read, caller, Campaign, campaign_id, "campaign")  # the write lock while the file is copied
-    data = _read_limited(file, settings.max_upload_bytes)
+    data = read_upload(request, caller, campaign_id, file)
     accepted = accept_upload(session, settings, caller, campaign_id, data, file.filename, name)
     if accepted.existing:
         return JSONResponse(accepted.model_dump(), status_code=200)
     return accepted
+
+
+def read_upload(request: Request, caller: Caller, campaign_id: int, upload: UploadFile) -> bytes:
+    """The uploaded file's bytes (413 over the limit), read only once the caller may see the campaign (404):
+    nothing of someone else's is kept, and no write lock is held while the file is copied (the API's and the
+    pages' upload)."""
+    with request.app.state.read_sessions() as read:
+        owned_or_404(read, caller, Campaign, campaign_id, "campaign")
+    return _read_limited(upload, request.app.state.settings.max_upload_bytes)
 
 
 def accept_upload(session: Session, settings, caller: Caller, campaign_id: int, data: bytes, filename: str | None,
