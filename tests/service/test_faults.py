@@ -93,7 +93,7 @@ def _check_store(data_dir: Path, cid: int, accepted: dict[int, str], sent: dict[
     """Every accepted upload (maneuver id -> sha256) is a maneuver of the campaign whose stored bytes hash to
     what was sent; every blob is whole (its bytes hash to its key) and the aircraft's or a maneuver's (no
     orphan), except the bytes of ``unanswered`` uploads, which the service stores before anything else (a kill
-    may fall between); ``absent`` are not stored at all; every maneuver has exactly one estimation job."""
+    may fall between; an unanswered upload may equally have been committed whole, its answer lost in the kill); ``absent`` are not stored at all; every maneuver has exactly one estimation job."""
     with _database(data_dir, database_url) as sessions, sessions() as s:
         mans = {m.id: m.sha256 for m in s.execute(select(ManeuverRow).where(ManeuverRow.campaign_id == cid)).scalars()}
         for mid, digest in accepted.items():
@@ -104,7 +104,10 @@ def _check_store(data_dir: Path, cid: int, accepted: dict[int, str], sent: dict[
         for digest, size in blobs.items():
             assert size == len(load_blob(s, digest)) and sha256_hex(load_blob(s, digest)) == digest, digest
         aircraft = set(s.execute(select(AircraftRow.sha256)).scalars())
-        assert set(blobs) - set(unanswered) == aircraft | set(mans.values()), "a blob nothing refers to"
+        referred = aircraft | set(mans.values())
+        assert referred <= set(blobs), ("a maneuver or aircraft without its bytes", referred - set(blobs))
+        # an unanswered upload may have been stored whole (its answer lost in the kill) or only its bytes
+        assert set(blobs) - referred <= set(unanswered), ("a blob nothing refers to", set(blobs) - referred)
         for digest in absent:
             assert digest not in blobs
         per = dict(s.execute(select(Job.maneuver_id, func.count()).where(Job.maneuver_id.in_(list(mans)))
