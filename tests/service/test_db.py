@@ -14,7 +14,7 @@ from service.settings import Settings
 
 
 def test_readers_do_not_wait_for_a_writer_and_writers_queue(tmp_path):
-    engine = make_engine(Settings(data_dir=tmp_path, sqlite_busy_timeout_ms=300))
+    engine = make_engine(Settings(data_dir=tmp_path, sqlite_busy_timeout_ms=2000))
     migrate(engine)
     with engine.connect() as conn:
         assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
@@ -23,12 +23,12 @@ def test_readers_do_not_wait_for_a_writer_and_writers_queue(tmp_path):
                         "VALUES ('x', 'reader', '', '2026-01-01 00:00:00')"))
     t0 = time.monotonic()
     assert reader.execute(text("SELECT count(*) FROM tokens")).scalar() == 0  # the snapshot before the commit
-    assert time.monotonic() - t0 < 0.2
+    assert time.monotonic() - t0 < 1.0  # far below the 2 s a wait for the writer would take
     second = make_sessionmaker(engine)()
     t0 = time.monotonic()
     with pytest.raises(OperationalError, match="locked"):
         second.execute(text("SELECT 1"))  # begins IMMEDIATE: waits the busy timeout for the write lock
-    assert time.monotonic() - t0 >= 0.25
+    assert time.monotonic() - t0 >= 1.9
     writer.commit()
     second.rollback()
     assert second.execute(text("SELECT count(*) FROM tokens")).scalar() == 1
