@@ -4,7 +4,10 @@ Nothing heavy runs in a request handler: routes only store and enqueue.  A
 worker runs in ``ebm worker`` processes and, by default, as one thread inside
 ``ebm serve``.  While a job runs a heartbeat thread renews its lease every
 third of ``lease_seconds``; if the lease is lost the job is abandoned at its
-next progress step and its results are never committed.
+next progress step and its results are never committed.  A job's results are
+committed with its success in one transaction; a database busy past its
+timeout at that moment is waited out for up to one lease before the job is
+left to its lease (to run again).
 """
 from __future__ import annotations
 
@@ -13,7 +16,9 @@ import logging
 import os
 import socket
 import threading
+import time
 import traceback
+from collections.abc import Callable
 import uuid
 
 from sqlalchemy import delete, select
@@ -162,17 +167,14 @@ class Worker:
         beat.check()
         beat.progress(0.9, "coefficients")
         coefs = None if sh.health.diverged else coefficient_history(sh, aircraft)
-        row = estimation_row(job.maneuver_id, job.id, sh, coefs)
+        row = estimation_row(job.maneuver_id, job.id, sh, coefs)  # formatted before the write lock is taken
         beat.stop()
-        with self.sessions() as s:
-            try:
-                queue.finish(s, job.id, self.worker_id)
-                s.execute(delete(ManeuverResult).where(ManeuverResult.maneuver_id == job.maneuver_id))
-                s.add(row)
-                s.commit()
-            except BaseException:
-                s.rollback()
-                raise
+
+        def write(s: Session) -> None:  # (a rollback expunges ``row``, so a retry adds it again)
+            s.execute(delete(ManeuverResult).where(ManeuverResult.maneuver_id == job.maneuver_id))
+            s.add(row)
+
+        self._commit_results(job.id, write)
 
     def _model(self, job: Job, beat: "_Heartbeat") -> None:
         with self.sessions() as s:
@@ -229,29 +231,55 @@ class Worker:
         beat.check()
         report = report_html(result, diagnosis)
         beat.stop()
-        with self.sessions() as s:
-            try:
-                queue.finish(s, job.id, self.worker_id)
-                model = s.get(ModelRow, job.model_id)
-                old = s.execute(select(FitRow.id).where(FitRow.model_id == model.id)).scalars().all()
-                if old:
-                    s.execute(delete(TermRow).where(TermRow.fit_id.in_(old)))
-                    s.execute(delete(FitRow).where(FitRow.model_id == model.id))
-                model.maneuver_ids = json.dumps([i for i, _, _, _ in inputs])
-                model.diagnosis_json = None if diagnosis is None else dumps(diagnosis.to_dict())
-                model.report_html = report
-                rows = model_rows(model, result)
-                for fit, _ in rows:
-                    s.add(fit)
-                s.flush()
-                for fit, terms in rows:
-                    for t in terms:
-                        t.fit_id = fit.id
-                        s.add(t)
-                s.commit()
-            except BaseException:
-                s.rollback()
-                raise
+
+        def write(s: Session) -> None:
+            model = s.get(ModelRow, job.model_id)
+            old = s.execute(select(FitRow.id).where(FitRow.model_id == model.id)).scalars().all()
+            if old:
+                s.execute(delete(TermRow).where(TermRow.fit_id.in_(old)))
+                s.execute(delete(FitRow).where(FitRow.model_id == model.id))
+            model.maneuver_ids = json.dumps([i for i, _, _, _ in inputs])
+            model.diagnosis_json = None if diagnosis is None else dumps(diagnosis.to_dict())
+            model.report_html = report
+            rows = model_rows(model, result)
+            for fit, _ in rows:
+                s.add(fit)
+            s.flush()
+            for fit, terms in rows:
+                for t in terms:
+                    t.fit_id = fit.id
+                    s.add(t)
+
+        self._commit_results(job.id, write)
+
+    def _commit_results(self, job_id: int, write: Callable[[Session], None]) -> None:
+        """Mark the job succeeded and ``write`` its results in one transaction, and commit.
+
+        A database busy past its timeout (another process holding the write lock) is tried again, after pauses
+        of 0.1 s doubling to 1 s, for up to one lease from the first refusal: results that took minutes to
+        compute are not thrown away, nor an attempt used, for a lock held a while.  Past that the error goes up
+        and the job is left to its lease (``_run_job``).  :class:`queue.LeaseLost` is never retried.
+        """
+        deadline, pause = None, 0.1
+        while True:
+            with self.sessions() as s:
+                try:
+                    queue.finish(s, job_id, self.worker_id)
+                    write(s)
+                    s.commit()
+                    return
+                except BaseException as e:
+                    s.rollback()
+                    if not database_busy(e):
+                        raise
+                    now = time.monotonic()
+                    deadline = now + self.settings.lease_seconds if deadline is None else deadline
+                    if now + pause > deadline:
+                        raise
+                    log.warning("job %s: its results wait for the database (%s); trying again in %.1f s",
+                                job_id, error_line(e), pause)
+            time.sleep(pause)
+            pause = min(2 * pause, 1.0)
 
 
 class _Heartbeat:

@@ -8,6 +8,7 @@ Afterwards every accepted upload is stored with its SHA-256 verified, every job 
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import sqlite3
 import subprocess
@@ -473,11 +474,14 @@ def test_worker_survives_a_busy_sqlite_database_and_its_jobs_succeed(tmp_path, l
     _sqlite_checks(data)
 
 
-def test_results_commit_finding_the_database_locked_does_not_fail_the_job(tmp_path, logs, monkeypatch):
-    """In process, the timing pinned: the lock is taken just as the worker commits a job's results, and held
-    past the busy timeout but not past twice it.  The commit fails with "database is locked"; the job must not
-    then be failed for good (which the next write, once the lock is gone, would do): it is run again after its
-    lease and succeeds."""
+@pytest.mark.parametrize("lock_s, retried", [(1.6, True), (4.0, False)], ids=["waited-out", "left-to-the-lease"])
+def test_results_commit_finding_the_database_locked_does_not_fail_the_job(tmp_path, logs, monkeypatch, caplog,
+                                                                           lock_s, retried):
+    """In process, the timing pinned: the lock is taken just as the worker commits a job's results (busy
+    timeout 1 s, lease 1 s).  The commit fails with "database is locked"; the job must never then be failed
+    for good.  Held 1.6 s, the lock is waited out: the second try (at 1.1 s, waiting up to 2.1 s) commits, with
+    the one attempt.  Held 4 s, past the tries of one lease (refused at 1 s and 2.1 s), the job is left to its
+    lease: it runs again after it and succeeds, with a second attempt."""
     settings = Settings(data_dir=tmp_path / "data", lease_seconds=1.0, max_attempts=3, poll_seconds=0.05,
                         sqlite_busy_timeout_ms=1000)
     engine = make_engine(settings)
@@ -493,35 +497,50 @@ def test_results_commit_finding_the_database_locked_does_not_fail_the_job(tmp_pa
             cid = tc.post("/api/v1/campaigns", json={"name": "c", "aircraft_id": ac.json()["id"]}).json()["id"]
             up = tc.post(f"/api/v1/campaigns/{cid}/maneuvers", files={"file": files[0]})
             assert up.status_code == 202, up.text
-        job_id = up.json()["job_id"]
-        lock = HeldLock(settings.database_url.split("///", 1)[1], 1.6, take=False)
+        job_id, mid = up.json()["job_id"], up.json()["maneuver_id"]
+        lock = HeldLock(settings.database_url.split("///", 1)[1], lock_s, take=False)
+        tries = []
         try:
             finish = queue.finish
 
             def finish_under_lock(*args, **kwargs):
+                tries.append(time.monotonic())
                 if lock.t0 is None:
                     lock.take()
                 return finish(*args, **kwargs)
 
             monkeypatch.setattr(queue, "finish", finish_under_lock)
             w = Worker(settings, sessions, worker_id="w")
-            assert w.run_once()
+            with caplog.at_level(logging.WARNING, logger="ebm.worker"):
+                assert w.run_once()
             lock.wait()
         finally:
             lock.stop()
+        assert "its results wait for the database" in caplog.text, caplog.text
+        assert len(tries) >= 2  # the commit was tried again, not given up at the first refusal
         with sessions() as s:
             job = s.get(Job, job_id)
             assert job.state != JobState.failed.value, job.error
-            assert s.get(ManeuverResult, up.json()["maneuver_id"]) is None  # the failed commit left nothing
-        time.sleep(settings.lease_seconds + 0.1)
-        assert w.drain() == 1
+            if retried:
+                assert job.state == JobState.succeeded.value and job.attempts == 1, (job.state, job.error)
+                assert s.get(ManeuverResult, mid) is not None
+            else:
+                assert job.state == JobState.running.value, job.state
+                assert s.get(ManeuverResult, mid) is None  # the failed commits left nothing
+                assert tries[-1] - tries[0] < lock_s  # given up while the lock was still held
+        if not retried:
+            time.sleep(settings.lease_seconds + 0.1)
+            assert w.drain() == 1
         with sessions() as s:
             job = s.get(Job, job_id)
-            assert job.state == JobState.succeeded.value and job.attempts == 2, (job.state, job.error)
+            assert job.state == JobState.succeeded.value and job.attempts == (1 if retried else 2), \
+                (job.state, job.error)
             events = [e.event for e in s.execute(select(JobEvent).where(JobEvent.job_id == job_id)
                                                  .order_by(JobEvent.id)).scalars()]
-            assert events == ["queued", "claimed", "requeued", "claimed", "succeeded"], events
-            assert s.get(ManeuverResult, up.json()["maneuver_id"]) is not None
+            assert events == (["queued", "claimed", "succeeded"] if retried else
+                              ["queued", "claimed", "requeued", "claimed", "succeeded"]), events
+            result = s.get(ManeuverResult, mid)
+            assert result is not None and not result.diverged and result.smoothed_csv
     finally:
         engine.dispose()
     _sqlite_checks(settings.data_dir)
