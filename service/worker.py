@@ -18,8 +18,8 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Callable
 import uuid
+from collections.abc import Callable
 
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session, sessionmaker
