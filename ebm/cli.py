@@ -35,6 +35,7 @@ commands:
   evaluate   evaluate an identified model (model.json) at points from a CSV file
   demo       simulate the default Schweizer 2-32 campaign and run it
   convert    convert maneuver logs between CSV, MATLAB .mat and Parquet
+  import     import foreign flight-test recordings (MAT, ASCII, CSV) into Maneuver logs by a mapping file
   export     write an identified model as a JSBSim aircraft, or its tables as JSON or CSV
 
 Maneuver logs may be CSV (Maneuver log v1), MATLAB .mat (v5-v7.2) or Parquet;
@@ -58,6 +59,44 @@ metadata.  Channel names that are not MATLAB names cannot go into a .mat file.
 
   ebm convert flight.mat --out flight.csv
   ebm convert logs/ --to parquet --out logs-parquet/
+"""
+
+_IMPORT_DESCRIPTION = """\
+Import flight-test recordings in their own layout into Maneuver log v1 CSV
+files (OUT/<maneuver>.csv, SI units), through a mapping file (TOML or JSON)
+that says how to read the files and which columns make which channel:
+
+  version = 1
+  [source]                  how to read a file (format told by its content)
+  format = "auto"           auto | mat | ascii | csv
+  columns = ["T", "AXCG", ...]   names of a 2-D MAT array's / header-less table's columns
+  header_line = 4           or: the line of a text file that names the columns
+  [time]
+  from = "T"                the time column (or sample_rate_hz = 25)
+  unit = "s"
+  split_gap_seconds = 1.0   a larger time step starts a new maneuver
+  [metadata]
+  trim_seconds = 1.0        copied into every log
+  [channels]                log channel = sign * sum(gain * column) + offset, in unit
+  p  = { from = "PRGX", unit = "deg/s" }
+  da = { from = { DAIL_R = 0.5, DAIL_L = -0.5 }, unit = "deg" }
+  dr = { from = "DRUD", unit = "deg", sign = -1 }
+  [[files]]                 per-file overrides, first glob match wins
+  match = "flight_*.asc"
+  channels.h = { from = "HQNH", unit = "m" }
+
+Source columns no channel uses are kept as extra channels under their own
+name (keep_unmapped = true, the default), except those listed in drop.  Each
+log gets the metadata maneuver, source, source_variable, source_rows and
+mapping.  Every key, its default and what is refused: docs/import.md; an
+example for the DLR ATTAS recordings: examples/attas/mapping.toml.
+
+A SOURCE folder contributes its files that a [[files]] entry matches and
+those named *.mat, *.asc, *.txt, *.dat or *.csv.  A file that cannot be
+imported is reported on one line and left out; the others are written, and
+the exit status is 1.
+
+  ebm import --map mapping.toml flights/*.mat --out logs/
 """
 
 _BATCH_DESCRIPTION = """\
@@ -393,6 +432,14 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--force", action="store_true", help="replace files that exist")
     cv.add_argument("--quiet", action="store_true", help="print only errors")
     cv.set_defaults(func=_convert)
+
+    im = sub.add_parser("import", help="import foreign recordings (MAT, ASCII, CSV) by a mapping file",
+                        description=_IMPORT_DESCRIPTION, formatter_class=_Formatter)
+    im.add_argument("sources", nargs="+", metavar="SOURCE", help="recordings to import, or folders of them")
+    im.add_argument("--map", required=True, metavar="MAP", help="the mapping file (.toml or .json)")
+    im.add_argument("--out", required=True, metavar="DIR", help="output folder for the Maneuver log v1 files")
+    im.add_argument("--force", action="store_true", help="replace logs of the same name in DIR")
+    im.set_defaults(func=_import)
 
     d = sub.add_parser("demo", help="simulate the default campaign and run it", description=_DEMO_DESCRIPTION, formatter_class=_Formatter)
     d.add_argument("--out", default="demo-output", metavar="DIR", help="output folder (default demo-output)")
@@ -889,6 +936,55 @@ def _convert(args) -> int:
             continue
         say(f"{src} -> {dst} ({m.n} samples, {len(m.channels) + len(m.text)} channels, SI units)")
     return 1 if failed else 0
+
+
+def _import(args) -> int:
+    from .io import LogError, OutputExistsError
+    from .io.importer import IMPORT_SUFFIXES, import_file, load_mapping, write_imported
+
+    mapping = load_mapping(args.map)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"--out {out}: is a file, not a folder")
+    paths: list[Path] = []
+    for item in args.sources:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith(".") and
+                           (mapping.matches(f.name) or f.suffix.lower() in IMPORT_SUFFIXES))
+            if not found:
+                raise _UsageError(f"{p}: a folder with no file a [[files]] entry of {args.map} matches, nor any "
+                                  f"{', '.join('*' + s for s in IMPORT_SUFFIXES)}")
+            paths.extend(found)
+        elif p.exists():
+            paths.append(p)
+        else:
+            raise _UsageError(f"{p}: no such file or folder")
+    refused = 0
+    written: dict[str, Path] = {}
+    print(f"{'maneuver':28s} {'samples':>7s} {'duration [s]':>12s} {'rate [Hz]':>9s} {'channels':>8s}  source")
+    for src in paths:
+        try:
+            maneuvers = import_file(src, mapping)
+            clash = [m.name for m in maneuvers if m.name in written]
+            if clash:
+                raise ValueError(f"{src}: maneuver '{clash[0]}' was already imported from {written[clash[0]]}; "
+                                 "name the maneuvers apart with time.names")
+            write_imported(maneuvers, out, force=args.force)
+        except (LogError, ValueError, OutputExistsError) as err:
+            msg = str(err)
+            print(f"ebm import: {msg if msg.startswith(str(src)) else f'{src}: {msg}'}", file=sys.stderr)
+            refused += 1
+            continue
+        for m in maneuvers:
+            written[m.name] = src
+            duration = float(m.t[-1] - m.t[0])
+            rows = m.metadata.get("source_rows", f"1-{m.n}")
+            print(f"{m.name:28s} {m.n:7d} {duration:12.2f} {1.0 / float(np.median(np.diff(m.t))):9.4g} "
+                  f"{len(m.channels) + 1:8d}  {src.name} rows {rows}")
+    print(f"{len(written)} logs from {len(paths) - refused} of {len(paths)} files written into {out}"
+          + (f"; {refused} refused" if refused else ""))
+    return 1 if refused else 0
 
 
 def _evaluate(args) -> int:
