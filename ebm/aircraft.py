@@ -27,6 +27,9 @@ from the centre of mass)::
       altimeter               {sigma [m]}                  optional
       attitude                {sigma [rad]}                optional (extension): noise of the
                               phi/theta/psi attitude reference, when the filter uses it
+                              Every sigma may be "auto", which is also what a sensor without
+                              one gets (extension): the filter estimates it from the
+                              recording (:mod:`ebm.noise`)
     filter                    optional tuning overrides, see :data:`FILTER_KEYS`
     subspaces                 {alpha_edges_deg, beta_edges_deg, fold_sideslip}, default Table 1
     version                   optional, must be 1 (extension: lets a file say its format)
@@ -91,10 +94,17 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
 #: overrides a sensor's sigma, ``rk4_substeps`` (int >= 1) sets the propagation
 #: substeps per sample, ``trim_seconds`` (> 0) the default trim segment length,
 #: ``use_attitude_reference`` (bool, default false) makes the filter measure phi, theta, psi;
-#: ``health_window_seconds`` (1) and ``divergence_seconds`` (2) set the divergence check.
+#: ``health_window_seconds`` (1), ``divergence_seconds`` (2) and ``divergence_share`` (0.25) set the
+#: divergence check (:mod:`ebm.health`);
+#: ``estimate_noise`` ("auto", true or false; :mod:`ebm.noise`) whether the filter estimates the noise
+#: from the recording: "auto" the sigmas marked auto (or not given) and, when there are any, the
+#: intensities of the force and moment processes; true every sigma (the given ones as starting
+#: values) and the intensities; false none (an auto sigma then takes the white-noise level of its
+#: channel's samples); ``noise_iterations`` (int >= 1, default 10) the most filter and smoother
+#: passes of that estimation.
 FILTER_KEYS: tuple[str, ...] = (
     "initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds", "use_attitude_reference",
-    "health_window_seconds", "divergence_seconds",
+    "health_window_seconds", "divergence_seconds", "divergence_share", "estimate_noise", "noise_iterations",
 )
 
 _CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
@@ -148,6 +158,17 @@ class Sensors:
     airspeed_sigma: float = DEFAULT_SIGMA["airspeed"]
     altimeter_sigma: float = DEFAULT_SIGMA["altimeter"]
     attitude_sigma: float = DEFAULT_SIGMA["attitude"]
+    #: the sensors whose sigma is "auto" (or not given): ``accelerometer``, ``angular_accelerometer``,
+    #: ``gyro``, ``airspeed``, ``altimeter``, ``attitude`` or a vane's name; their sigma field holds
+    #: the default, which the filter replaces by the recording's own (:mod:`ebm.noise`)
+    auto_sigma: tuple[str, ...] = ()
+
+    def sensor_of(self, channel: str) -> str:
+        """The sensor (a key of :attr:`auto_sigma`) that measures ``channel``."""
+        for sensor, chans in _SENSOR_CHANNELS.items():
+            if channel in chans:
+                return sensor
+        return channel  # a vane
 
     @property
     def angular_accelerometer_sigma_or_default(self) -> float:
@@ -300,10 +321,22 @@ def _check_inertia(source: str, I: Inertia) -> None:
         )
 
 
-def _sigma(source: str, d: dict, path: str, default: float) -> float:
-    if "sigma" not in d:
+#: the measurement channels of each sensor section (the vanes are their own channels)
+_SENSOR_CHANNELS: Mapping[str, tuple[str, ...]] = FrozenMap({
+    "accelerometer": ("ax", "ay", "az"), "angular_accelerometer": ("pdot", "qdot", "rdot"),
+    "gyro": ("p", "q", "r"), "airspeed": ("V",), "altimeter": ("h",), "attitude": ("phi", "theta", "psi"),
+})
+
+
+def _sigma(source: str, d: dict, path: str, default: float, auto: list, name: str) -> float:
+    """The section's sigma, or ``default`` with ``name`` appended to ``auto`` where it is "auto" or not given."""
+    value = d.get("sigma", "auto")
+    if value == "auto":
+        auto.append(name)
         return default
-    return _number(source, d["sigma"], f"{path}.sigma", positive=True)
+    if isinstance(value, str):
+        raise AircraftError(f"{source}: {path}.sigma = {json_like(value)}: must be a number > 0 or \"auto\"")
+    return _number(source, value, f"{path}.sigma", positive=True)
 
 
 def _sensors(source: str, d: Any) -> Sensors:
@@ -325,7 +358,7 @@ def _sensors(source: str, d: Any) -> Sensors:
     vanes_d = d["vanes"]
     if not isinstance(vanes_d, Mapping) or not vanes_d:
         raise AircraftError(f"{source}: sensors.vanes = {json_like(vanes_d)}: must be an object of named vanes")
-    vanes = []
+    vanes, auto = [], []
     for name, vd in vanes_d.items():
         path = f"sensors.vanes.{name}"
         vd = _keys(source, vd, path, ("kind", "position", "sigma"), ("kind", "position"))
@@ -336,22 +369,32 @@ def _sensors(source: str, d: Any) -> Sensors:
             raise AircraftError(
                 f"{source}: {path}: a {kind} vane must be named '{kind}_<id>' (its log channel), got '{name}'"
             )
-        vanes.append(Vane(str(name), kind, _vector3(source, vd["position"], f"{path}.position"), _sigma(source, vd, path, DEFAULT_SIGMA["vane"])))
+        vanes.append(Vane(str(name), kind, _vector3(source, vd["position"], f"{path}.position"),
+                          _sigma(source, vd, path, DEFAULT_SIGMA["vane"], auto, str(name))))
     for kind in ("alpha", "beta"):
         if not any(v.kind == kind for v in vanes):
             raise AircraftError(f"{source}: sensors.vanes: needs at least one {kind} vane (kind: '{kind}')")
+    sigma = {
+        key: _sigma(source, sec, f"sensors.{key}", DEFAULT_SIGMA[key], auto, key)
+        for key, sec in (("accelerometer", acc), ("gyro", gyro), ("airspeed", asp), ("altimeter", alt), ("attitude", att))
+    }
+    if angacc is None:
+        auto.append("angular_accelerometer")  # none declared: a log's pdot, qdot, rdot get their sigma from the data
+        angacc_sigma = None
+    else:
+        angacc_sigma = _sigma(source, angacc, "sensors.angular_accelerometer", DEFAULT_SIGMA["angular_accelerometer"],
+                              auto, "angular_accelerometer")
     return Sensors(
         accelerometer_position=_vector3(source, acc["position"], "sensors.accelerometer.position"),
         airspeed_position=_vector3(source, asp["position"], "sensors.airspeed.position"),
         vanes=tuple(vanes),
-        accelerometer_sigma=_sigma(source, acc, "sensors.accelerometer", DEFAULT_SIGMA["accelerometer"]),
-        angular_accelerometer_sigma=None if angacc is None else _sigma(
-            source, angacc, "sensors.angular_accelerometer", DEFAULT_SIGMA["angular_accelerometer"]
-        ),
-        gyro_sigma=_sigma(source, gyro, "sensors.gyro", DEFAULT_SIGMA["gyro"]),
-        airspeed_sigma=_sigma(source, asp, "sensors.airspeed", DEFAULT_SIGMA["airspeed"]),
-        altimeter_sigma=_sigma(source, alt, "sensors.altimeter", DEFAULT_SIGMA["altimeter"]),
-        attitude_sigma=_sigma(source, att, "sensors.attitude", DEFAULT_SIGMA["attitude"]),
+        accelerometer_sigma=sigma["accelerometer"],
+        angular_accelerometer_sigma=angacc_sigma,
+        gyro_sigma=sigma["gyro"],
+        airspeed_sigma=sigma["airspeed"],
+        altimeter_sigma=sigma["altimeter"],
+        attitude_sigma=sigma["attitude"],
+        auto_sigma=tuple(auto),
     )
 
 
@@ -398,10 +441,25 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
     for key in ("trim_seconds", "health_window_seconds", "divergence_seconds"):
         if key in d:
             out[key] = _number(source, d[key], f"filter.{key}", positive=True)
+    if "divergence_share" in d:
+        v = _number(source, d["divergence_share"], "filter.divergence_share", positive=True)
+        if v > 1:
+            raise AircraftError(f"{source}: filter.divergence_share = {d['divergence_share']!r}: must be in (0, 1]")
+        out["divergence_share"] = v
     if "use_attitude_reference" in d:
         if not isinstance(d["use_attitude_reference"], bool):
             raise AircraftError(f"{source}: filter.use_attitude_reference = {json_like(d['use_attitude_reference'])}: must be true or false")
         out["use_attitude_reference"] = d["use_attitude_reference"]
+    if "estimate_noise" in d:
+        v = d["estimate_noise"]
+        if v not in ("auto", True, False) or (not isinstance(v, bool) and v != "auto"):
+            raise AircraftError(f"{source}: filter.estimate_noise = {json_like(v)}: must be \"auto\", true or false")
+        out["estimate_noise"] = v
+    if "noise_iterations" in d:
+        n = d["noise_iterations"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise AircraftError(f"{source}: filter.noise_iterations = {json_like(n)}: must be an integer >= 1")
+        out["noise_iterations"] = n
     return FrozenMap(out)
 
 
@@ -481,16 +539,20 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
 def aircraft_to_dict(ac: Aircraft) -> dict:
     """The Aircraft file v1 object of ``ac`` (every default explicit; JSON-serialisable)."""
     s = ac.sensors
+
+    def sig(name, value):
+        return "auto" if name in s.auto_sigma else value
+
     sensors = {
-        "accelerometer": {"position": list(s.accelerometer_position), "sigma": s.accelerometer_sigma},
-        "gyro": {"sigma": s.gyro_sigma},
-        "airspeed": {"position": list(s.airspeed_position), "sigma": s.airspeed_sigma},
-        "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": v.sigma} for v in s.vanes},
-        "altimeter": {"sigma": s.altimeter_sigma},
-        "attitude": {"sigma": s.attitude_sigma},
+        "accelerometer": {"position": list(s.accelerometer_position), "sigma": sig("accelerometer", s.accelerometer_sigma)},
+        "gyro": {"sigma": sig("gyro", s.gyro_sigma)},
+        "airspeed": {"position": list(s.airspeed_position), "sigma": sig("airspeed", s.airspeed_sigma)},
+        "vanes": {v.name: {"kind": v.kind, "position": list(v.position), "sigma": sig(v.name, v.sigma)} for v in s.vanes},
+        "altimeter": {"sigma": sig("altimeter", s.altimeter_sigma)},
+        "attitude": {"sigma": sig("attitude", s.attitude_sigma)},
     }
     if s.angular_accelerometer_sigma is not None:
-        sensors["angular_accelerometer"] = {"sigma": s.angular_accelerometer_sigma}
+        sensors["angular_accelerometer"] = {"sigma": sig("angular_accelerometer", s.angular_accelerometer_sigma)}
     out = {
         "version": 1,
         "name": ac.name,

@@ -60,6 +60,8 @@ _SCHWEIZER_2_32 = {
             "beta_r": {"kind": "beta", "position": [1.0, 7.0, 0.0], "sigma": 0.25 * _DEG},
         },
         "altimeter": {"sigma": 1.0},  # [m] DESIGN.md example
+        # Attitude reference (used only with filter.use_attitude_reference): 0.2 deg (reference/aircraft.md).
+        "attitude": {"sigma": 0.2 * _DEG},
     },
     "filter": {},
     "notes": {
@@ -100,6 +102,7 @@ _NAVION = {
             "beta_boom": {"kind": "beta", "position": [1.5, 5.1, 0.0], "sigma": 0.25 * _DEG},
         },
         "altimeter": {"sigma": 1.0},
+        "attitude": {"sigma": 0.2 * _DEG},
     },
     "filter": {},
     "notes": {

@@ -68,12 +68,13 @@ from .ekf import EKFModel, FilterError, FilterResult, ekf
 from .frames import quat_from_euler
 from .health import Health, HealthConfig, assess
 from .maneuver import DEFAULT_TRIM_SECONDS, Maneuver
+from .noise import NoiseConfig, NoiseEstimate, estimate_noise, white_noise_sigma
 from .smoother import SmootherResult, mbf_smoother
 from .states import GM_QUANTITIES, StateLayout
 
 __all__ = [
     "Tuning", "SmoothedHistory", "EstimationError", "EstimationProblem", "estimate", "estimation_problem",
-    "initial_state", "tuning_for", "filter_and_smooth",
+    "initial_state", "tuning_for", "filter_and_smooth", "noise_plan", "noise_tuning",
     "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE", "ATTITUDE_GATE_DEG",
 ]
 
@@ -117,6 +118,11 @@ class Tuning:
 
     initial_sigma: Mapping[str, float] = field(default_factory=dict)
     process_noise: Mapping[str, float] = field(default_factory=dict)
+    #: measurement-noise sigmas by channel (SI) over the aircraft file's, e.g. the recording's own
+    measurement_sigma: Mapping[str, float] = field(default_factory=dict)
+    #: "auto", True or False: the aircraft file's ``filter.estimate_noise`` (:mod:`ebm.noise`)
+    estimate_noise: str | bool = "auto"
+    noise: NoiseConfig = NoiseConfig()
     rk4_substeps: int = 2
     trim_seconds: float | None = None
     force_bandwidth_hz: float = 4.0
@@ -135,9 +141,12 @@ def tuning_for(aircraft: Aircraft, **changes) -> Tuning:
         rk4_substeps=int(f.get("rk4_substeps", Tuning.rk4_substeps)),
         trim_seconds=f.get("trim_seconds"),
         use_attitude_reference=bool(f.get("use_attitude_reference", False)),
+        estimate_noise=f.get("estimate_noise", "auto"),
+        noise=NoiseConfig(max_iterations=int(f.get("noise_iterations", NoiseConfig.max_iterations))),
         health=replace(
             HealthConfig(),
-            **{k: f[key] for key, k in (("health_window_seconds", "window_seconds"), ("divergence_seconds", "max_excursion_seconds"))
+            **{k: f[key] for key, k in (("health_window_seconds", "window_seconds"), ("divergence_seconds", "max_excursion_seconds"),
+                                        ("divergence_share", "max_excursion_share"))
                if key in f},
         ),
     )
@@ -168,6 +177,14 @@ def _P0(layout: StateLayout, tuning: Tuning) -> np.ndarray:
 
 def _Q(layout: StateLayout, aircraft: Aircraft, tuning: Tuning, dt: float) -> np.ndarray:
     s = aircraft.sensors
+
+    def sensor_sigma(channels, default):
+        """The sigma of a sensor's channels where the tuning gives them all (their RMS), else ``default``."""
+        given = [tuning.measurement_sigma[c] for c in channels if c in tuning.measurement_sigma]
+        return float(np.sqrt(np.mean(np.square(given)))) if given else default
+
+    sigma_force = sensor_sigma(("ax", "ay", "az"), s.accelerometer_sigma)
+    sigma_moment = sensor_sigma(("pdot", "qdot", "rdot"), s.angular_accelerometer_sigma_or_default)
     q = np.zeros(layout.n)
     for i, n in enumerate(layout.names):
         if n in tuning.process_noise:
@@ -176,7 +193,7 @@ def _Q(layout: StateLayout, aircraft: Aircraft, tuning: Tuning, dt: float) -> np
             q[i] = DEFAULT_MODEL_NOISE[n]
         elif _group(n) in ("force_ddot", "moment_ddot"):
             force = _group(n) == "force_ddot"
-            sigma = s.accelerometer_sigma if force else s.angular_accelerometer_sigma_or_default
+            sigma = sigma_force if force else sigma_moment
             f_b = tuning.force_bandwidth_hz if force else tuning.moment_bandwidth_hz
             q[i] = sigma**2 * dt * (2.0 * np.pi * f_b) ** 6
     return np.diag(q)
@@ -274,6 +291,8 @@ class SmoothedHistory:
     health : the filter's health verdict
     maneuver : the input log (controls, extra channels)
     dropped_channels : measurement channels of the log without a single value (not used)
+    noise : the noise estimated from the recording (:mod:`ebm.noise`), or None where none was
+    measurement_sigma : {channel: sigma} the filter ran with (SI)
     """
 
     name: str
@@ -291,6 +310,8 @@ class SmoothedHistory:
     dropped_channels: tuple[str, ...] = ()
     filter_result: FilterResult | None = None
     smoother_result: SmootherResult | None = None
+    noise: NoiseEstimate | None = None
+    measurement_sigma: Mapping[str, float] = field(default_factory=lambda: FrozenMap({}))
 
     def state(self, name: str) -> np.ndarray:
         """Smoothed history of the state called ``name``, shape (N,)."""
@@ -354,7 +375,7 @@ def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | 
     channels = tuple(c for c in available if np.isfinite(maneuver[c]).any())
     dropped = tuple(c for c in available if c not in channels)
     layout = aircraft.layout
-    mm = measurements.measurement_model(aircraft, channels, layout)
+    mm = measurements.measurement_model(aircraft, channels, layout, sigma=tuning.measurement_sigma)
     dp = mm.dynamics
     x0 = initial_state(maneuver, aircraft, layout, tuning)
     model = EKFModel(
@@ -378,9 +399,11 @@ def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | 
     return EstimationProblem(model, maneuver.t, z, x0, _P0(layout, tuning), layout, channels, dropped, mm)
 
 
-def filter_and_smooth(problem: EstimationProblem, reference: bool = False) -> tuple[FilterResult, SmootherResult]:
+def filter_and_smooth(problem: EstimationProblem, reference: bool = False,
+                      adjoints: bool = False) -> tuple[FilterResult, SmootherResult]:
     """Filter and smooth ``problem``: compiled (:mod:`ebm.fastfilter`) where it supports the model and
-    ``reference`` is false, else :func:`~ebm.ekf.ekf` and :func:`~ebm.smoother.mbf_smoother`.
+    ``reference`` is false, else :func:`~ebm.ekf.ekf` and :func:`~ebm.smoother.mbf_smoother` (with the
+    adjoint variables kept when ``adjoints``, for :func:`ebm.noise.statistics`).
 
     Raises
     ------
@@ -393,7 +416,7 @@ def filter_and_smooth(problem: EstimationProblem, reference: bool = False) -> tu
         if fastfilter.unsupported_reason(problem) is None:
             return fastfilter.filter_and_smooth(problem, check=False)
     fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
-    return fr, mbf_smoother(fr, problem.model.normalize)
+    return fr, mbf_smoother(fr, problem.model.normalize, adjoints=adjoints)
 
 
 def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None, keep_filter: bool = False) -> SmoothedHistory:
@@ -420,10 +443,17 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
             f"{maneuver.name}: {after_trim} samples after the {maneuver.t[trim][-1] - maneuver.t[0] + dt:g} s trim segment; "
             f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
         )
-    problem = estimation_problem(maneuver, aircraft, tuning)
+    start, estimated, blocks = noise_plan(maneuver, aircraft, tuning)
+    problem = estimation_problem(maneuver, aircraft, replace(tuning, measurement_sigma={**start, **tuning.measurement_sigma}))
     layout, channels = problem.layout, problem.channels
+    noise = None
     try:
-        fr, sm = filter_and_smooth(problem, reference=tuning.reference_filter)
+        if estimated or blocks.any():
+            problem, fr, sm, noise = estimate_noise(
+                problem, [c in estimated for c in channels], tuning.noise, estimate_blocks=blocks,
+                reference=tuning.reference_filter)
+        else:
+            fr, sm = filter_and_smooth(problem, reference=tuning.reference_filter)
     except FilterError as e:
         raise EstimationError(f"{maneuver.name}: the filter failed: {e}") from None
     health = assess(fr, channels, tuning.health)
@@ -434,4 +464,50 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         innovation=fr.innovation, innovation_sigma=fr.innovation_sigma, health=health, maneuver=maneuver,
         dropped_channels=problem.dropped_channels,
         filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,
+        noise=noise, measurement_sigma=FrozenMap(dict(zip(channels, np.sqrt(np.diag(problem.model.R)).tolist()))),
     )
+
+
+def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[dict[str, float], tuple[str, ...], np.ndarray]:
+    """What :func:`estimate` does about the noise of ``maneuver`` (:mod:`ebm.noise`): the starting sigma of
+    every channel whose sensor's sigma is "auto" (the white-noise level of its samples, or the default
+    where they show none), the channels whose sigma is estimated, and which of the six Gauss-Markov
+    densities are (X..N; those the tuning's ``process_noise`` names are kept).
+
+    A channel the tuning's ``measurement_sigma`` or the file's ``filter.measurement_sigma`` gives is not
+    "auto".  ``estimate_noise`` "auto" estimates the auto channels and, when there are any, the
+    densities; True every channel and the densities; False nothing.
+    """
+    s = aircraft.sensors
+    given = set(aircraft.filter.get("measurement_sigma", {})) | set(tuning.measurement_sigma)
+    try:
+        channels = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
+    except ValueError as e:
+        raise EstimationError(f"{maneuver.name}: {e}") from None
+    channels = [c for c in channels if np.isfinite(maneuver[c]).any()]
+    auto = [c for c in channels if s.sensor_of(c) in s.auto_sigma and c not in given]
+    start = {}
+    for c in auto:
+        sigma = white_noise_sigma(maneuver[c])
+        if np.isfinite(sigma) and sigma > 0:
+            start[c] = sigma
+    mode = tuning.estimate_noise
+    if mode is True:
+        estimated = tuple(channels)
+    elif mode == "auto":
+        estimated = tuple(auto)
+    else:
+        estimated = ()
+    gm = [f"{qty}_ddot" for qty in GM_QUANTITIES]
+    blocks = np.array([bool(estimated) and name not in tuning.process_noise for name in gm])
+    return start, estimated, blocks
+
+
+def noise_tuning(tuning: Tuning, sh: SmoothedHistory) -> Tuning:
+    """``tuning`` with the noise ``sh`` was estimated with, fixed (no estimation): to run its filter again
+    (an augmented model, another inertia) on the same noise."""
+    process = dict(tuning.process_noise)
+    if sh.noise is not None:
+        process.update(zip(sh.noise.gm_states, sh.noise.q.tolist()))
+    return replace(tuning, measurement_sigma={**tuning.measurement_sigma, **sh.measurement_sigma},
+                   process_noise=process, estimate_noise=False)

@@ -59,16 +59,18 @@ the default 38-state model with its 14 channels in parentheses):
 * H_k's values on its column pattern (m x 8 = 112);
 * D_k^-1 over the used channels (m x m = 196), and ``c_k = H_k^T D_k^-1 dz_k`` (n = 38).
 
-That is 2030 doubles, 16,240 bytes per sample (:func:`stored_bytes_per_sample`), freed when the
+That is 1992 doubles, 15,936 bytes per sample (:func:`stored_bytes_per_sample`), freed when the
 smoother has run (the reference's FilterResult holds P(-), P(+), Phi, K, H, D and H^T D^-1 H:
 7,165 doubles, 57 kB per sample).  Backwards, Eq. (33) is ``(I - K H)^T lambda - c_k``, Eq. (34) the sandwich above
 plus ``H^T D^-1 H`` along H's pattern, and ``Phi^T lambda``, ``Phi^T Lambda Phi`` (Eqs. 31-32, exact
 over the interval as in :mod:`ebm.smoother`) go by the blocks of Phi.  The results kept are the
 filtered and smoothed states and variances (diagonals only), the innovations, the diagonal of D
 over all channels, log det D over the used channels (for the innovation likelihood of
-:func:`ebm.hypotheses.filter_nll`), the NIS and the used mask: 144 doubles and 14 booleans, 1166
-bytes per sample more, 17,406 bytes in all.  A 1-hour 50 Hz log (180,000 samples) thus holds about
-3.1 GB while it runs and keeps 0.21 GB; the time per sample does not depend on the length.
+:func:`ebm.hypotheses.filter_nll`), the NIS, the used mask, and the noise statistics of
+:mod:`ebm.noise` (the smoothed measurement variance per channel, a process-noise statistic per
+Gauss-Markov block): 202 doubles and 14 booleans, 1,630 bytes per sample more, 17,566 bytes in
+all.  A 1-hour 50 Hz log (180,000 samples) thus holds about 3.2 GB while it runs and keeps
+0.29 GB; the time per sample does not depend on the length.
 
 Supported: the layout of :mod:`ebm.states` without ``extra`` states, any number of vanes, the
 channels of :mod:`ebm.measurements` (the attitude reference with its wrapped phi and psi
@@ -1153,12 +1155,12 @@ def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     """Filter (Eqs. 19-26) and smooth (Eqs. 27-36).  Returns ``(status, k, results)``: status 0 ok,
     1 initial state not finite, 2 not finite after the propagation to sample k, 3 D not positive
     definite at k, 4 not finite after the update at k; results ``(xf, vf, innov, dvar, used, nis,
-    logdet, xs, vs)``.  ``store`` (N * :func:`_stored_doubles`) holds the backward pass's arrays."""
+    logdet, xs, vs, hph, gms)`` (the last two: :func:`_backward`'s noise statistics).  ``store`` (N * :func:`_stored_doubles`) holds the backward pass's arrays."""
     status, k, result, stored = _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store)
     if status == 0:
-        xf, vf, innov, dvar, used, nis, logdet, xs, vs = result
+        xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms = result
         Ppost, PhK, PhS, KT, Hc, Dinv, cvec = stored
-        _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs)
+        _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms)
     return status, k, result
 
 
@@ -1179,9 +1181,11 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     logdet = np.full(N, np.nan)
     xs = np.empty((N, n))
     vs = np.empty((N, n))
+    hph = np.full((N, m), np.nan)
+    gms = np.full((N, _NGM), np.nan)
     # for the backward pass only (module docstring)
     Ppost, PhK, PhS, KT, Hc, Dinv, cvec = _stored_views(store, N, n, m, W)
-    result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs)
+    result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms)
     stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
     update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
     if not (_finite_vector(x0) and _finite_matrix(P0)):
@@ -1232,9 +1236,14 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
 
 
 @_jit
-def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
+def _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms):
     """The modified Bryson-Frazier smoother (Eqs. 27-36) over the forward pass's stored arrays:
-    smoothed states ``xs`` and variances ``vs`` (N, n)."""
+    smoothed states ``xs`` and variances ``vs`` (N, n), and the noise statistics of :mod:`ebm.noise`:
+    ``hph`` (N, m) the smoothed measurement variance ``h_i^T P_k h_i`` of each used channel (H at the
+    prior, as the update used it; NaN where unused), ``gms`` (N, 6) per Gauss-Markov block b and
+    interval k-1 -> k the process-noise statistic ``lambda_b^T M lambda_b - tr(M Lambda_bb)`` at
+    ``lambda_k(-)``, ``Lambda_k(-)``, with M the triple integrator's noise shape over the interval
+    (:func:`ebm.noise.gm_noise_shape`; NaN at k = 0)."""
     N, n = xf.shape
     m = used.shape[1]
     W = km.hcol.shape[1]
@@ -1268,6 +1277,30 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
             for j in range(n):
                 s += T[i, j] * P[i, j]
             vs[k, i] = P[i, i] - s
+        # h_i^T P_k h_i = h_i^T u - h_i^T T u with u = P_k(+) h_i and T = P_k(+) Lambda_k(+) (Eq. 36)
+        for i in range(m):
+            if not used[k, i]:
+                continue
+            for b in range(n):
+                tmp[b] = 0.0
+            for c in range(W):
+                col = km.hcol[i, c]
+                if col >= 0:
+                    hv = Hc[k, i, c]
+                    for b in range(n):
+                        tmp[b] += hv * P[col, b]
+            s1 = 0.0
+            s2 = 0.0
+            for c in range(W):
+                col = km.hcol[i, c]
+                if col >= 0:
+                    hv = Hc[k, i, c]
+                    s1 += hv * tmp[col]
+                    s = 0.0
+                    for b in range(n):
+                        s += T[col, b] * tmp[b]
+                    s2 += hv * s
+            hph[k, i] = s1 - s2
         mu = 0
         for i in range(m):
             if used[k, i]:
@@ -1311,6 +1344,19 @@ def _backward(xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs):
                     Lam[ra, sw.rlist[c]] += HDH[a, c]
             _symmetrize(Lam)
         if k > 0:
+            # the process-noise statistic of each Gauss-Markov block over the interval k-1 -> k
+            h = t[k] - t[k - 1]
+            h2 = h * h
+            M00, M01, M02 = h2 * h2 * h / 20.0, h2 * h2 / 8.0, h2 * h / 6.0
+            M11, M12, M22 = h2 * h / 3.0, h2 / 2.0, h
+            for b in range(_NGM):
+                o = _G0 + _GMO * b
+                l0, l1, l2 = lam[o], lam[o + 1], lam[o + 2]
+                quad = (M00 * l0 * l0 + M11 * l1 * l1 + M22 * l2 * l2
+                        + 2.0 * (M01 * l0 * l1 + M02 * l0 * l2 + M12 * l1 * l2))
+                tr = (M00 * Lam[o, o] + M11 * Lam[o + 1, o + 1] + M22 * Lam[o + 2, o + 2]
+                      + 2.0 * (M01 * Lam[o, o + 1] + M02 * Lam[o, o + 2] + M12 * Lam[o + 1, o + 2]))
+                gms[k, b] = quad - tr
             # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
             PK, SG = PhK[k], PhS[k]
             for j in range(_G1):
@@ -1502,7 +1548,9 @@ def unsupported_reason(problem) -> str | None:
 def stored_bytes_per_sample(n: int = _S.n, m: int = 14) -> int:
     """Bytes the kernel stores per sample for ``n`` states and ``m`` channels: the backward pass's
     arrays and the results (module docstring)."""
-    kept = 4 * n + 2 * m + 2  # x and variance filtered and smoothed, innovation, D diag, nis, log det
+    # x and variance filtered and smoothed, innovation, D diag, smoothed measurement variance, nis, log det,
+    # the Gauss-Markov blocks' noise statistic
+    kept = 4 * n + 3 * m + 2 + _NGM
     return 8 * (_stored_doubles(n, m) + kept) + m  # the used mask one byte per channel
 
 
@@ -1553,7 +1601,7 @@ def filter_and_smooth(problem, check: bool = True) -> tuple[FilterResult, Smooth
     del store
     if status:
         raise FilterError(_MESSAGES[status].format(t=t[k]))
-    xf, vf, innov, dvar, used, nis, logdet, xs, vs = out
+    xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms = out
     fr = FilterResult(t=t, x_post=xf, variance_post=vf, innovation=innov, innovation_variance=dvar,
                       log_det_D=logdet, used=used, nis=nis, method="compiled")
-    return fr, SmootherResult(t=t, x=xs, variance=vs)
+    return fr, SmootherResult(t=t, x=xs, variance=vs, measurement_variance=hph, gm_statistic=gms)

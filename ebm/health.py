@@ -4,12 +4,25 @@ For each channel the normalised innovation squared ``nu^2 / D_ii`` of a
 consistent filter is chi-square with one degree of freedom.  Summed over a
 sliding window of ``window_seconds`` it is chi-square with as many degrees of
 freedom as samples used; the window is *out of bounds* when the sum exceeds
-the ``1 - significance`` quantile.  A channel whose windows stay out of bounds
-for longer than ``max_excursion_seconds`` (net of the window length: a single
-outlier makes an excursion of one sample) means the filter has diverged, or
-the data contradict the model: the run is reported as diverged, with the
-time the evidence became significant and the channel, instead of smoothed
-numbers that look fine.
+the ``1 - significance`` quantile.  An *excursion* is a run of out-of-bounds
+windows; its duration is net of the window length (a single outlier makes an
+excursion of one sample).
+
+Real recordings leave their bounds for a while where the data and the model
+briefly disagree (a stall's buffet, a static-pressure error at high angle of
+attack, a gust) and come back; a filter that has diverged, or data that
+contradict the model throughout, do not.  The verdict tells the two apart:
+
+* *diverged* (the run is refused): a channel is out of bounds for more than
+  ``max_excursion_share`` (25 %) of the record in excursions longer than
+  ``max_excursion_seconds`` (2 s), or one such excursion lasts to the end of the
+  record (the filter never came back).  The report names the channel and the
+  time the evidence became significant, instead of smoothed numbers that look
+  fine.
+* *outside its bounds* (kept, with a warning): a channel has excursions longer
+  than ``max_excursion_seconds`` but is not diverged; every such window is
+  listed (channel, start, duration) in :attr:`Health.excursions` and the
+  message, so a user sees where the estimates are less trustworthy.
 
 The total normalised innovation squared per sample, ``nu^T D^-1 nu`` over the
 used channels, is chi-square with as many degrees of freedom as channels.
@@ -31,7 +44,7 @@ from scipy import stats
 
 from .ekf import FilterResult
 
-__all__ = ["HealthConfig", "ChannelHealth", "Health", "assess", "autocorrelation"]
+__all__ = ["HealthConfig", "ChannelHealth", "Excursion", "Health", "assess", "autocorrelation"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +54,7 @@ class HealthConfig:
     window_seconds: float = 1.0
     significance: float = 1e-3
     max_excursion_seconds: float = 2.0
+    max_excursion_share: float = 0.25
     whiteness_lags: int = 10
     whiteness_warning: float = 0.5
 
@@ -59,11 +73,28 @@ class ChannelHealth:
     nonwhite_share: float
     longest_excursion_start: float | None
     longest_excursion_seconds: float
+    #: seconds out of bounds in excursions longer than ``max_excursion_seconds``, and their share of the record
+    long_excursion_seconds: float = 0.0
+    long_excursion_share: float = 0.0
+
+
+@dataclass(frozen=True)
+class Excursion:
+    """A window where a channel stayed out of its chi-square bound longer than ``max_excursion_seconds``:
+    from ``start`` [s] for ``seconds`` (net of the window length)."""
+
+    channel: str
+    start: float
+    seconds: float
 
 
 @dataclass(frozen=True)
 class Health:
-    """The verdict of a run: ``diverged`` with the ``time`` [s] and ``channel``, and per-channel details."""
+    """The verdict of a run: ``diverged`` with the ``time`` [s] and ``channel``, and per-channel details.
+
+    ``excursions`` are the long excursions of a run that is kept (not diverged): the windows where
+    its estimates are less trustworthy (module docstring).
+    """
 
     diverged: bool
     time: float | None
@@ -73,6 +104,12 @@ class Health:
     nis: np.ndarray  # (N,) total normalised innovation squared per sample (NaN: no channel used)
     nis_window: np.ndarray  # (N, m) per channel, summed over the trailing window
     nonwhite_channels: tuple[str, ...] = ()  # channels whose innovations are far from white
+    excursions: tuple[Excursion, ...] = ()
+
+    @property
+    def outside_bounds(self) -> bool:
+        """Kept, but with windows outside the bounds (:attr:`excursions`)."""
+        return not self.diverged and bool(self.excursions)
 
     def channel_health(self, name: str) -> ChannelHealth:
         for c in self.channels:
@@ -128,6 +165,8 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
     chans = []
     worst = (0.0, None, None)
     nonwhite_channels = []
+    long_runs = []  # (channel, start time, seconds, reaches the end)
+    duration = float(t[-1] - t[0] + dt) if N else 0.0
     L = config.whiteness_lags
     for j, name in enumerate(channels):
         ej = np.where(result.used[:, j], e[:, j], np.nan)
@@ -138,15 +177,21 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
         if acf.size and np.max(np.abs(acf)) > config.whiteness_warning:
             nonwhite_channels.append(name)
         runs = _runs(out[:, j])
-        if runs:
-            start, length = max(runs, key=lambda r: r[1])
-            # the evidence is significant from the first out-of-bounds window's last sample; a run of
-            # windows lasts W - 1 samples longer than the bad data it contains
-            begin, seconds = float(t[start]), float(max(length - W + 1, 1) * dt)
+        # the evidence is significant from the first out-of-bounds window's last sample; a run of
+        # windows lasts W - 1 samples longer than the bad data it contains
+        timed = [(float(t[start]), float(max(length - W + 1, 1) * dt), start + length >= N) for start, length in runs]
+        if timed:
+            begin, seconds, _ = max(timed, key=lambda r: r[1])
         else:
             begin, seconds = None, 0.0
-        if seconds > worst[0]:
-            worst = (seconds, begin, name)
+        long_ = [r for r in timed if r[1] > config.max_excursion_seconds]
+        long_seconds = float(sum(r[1] for r in long_))
+        share = long_seconds / duration if duration > 0 else 0.0
+        long_runs.extend((name, *r) for r in long_)
+        if share > config.max_excursion_share or any(r[2] for r in long_):
+            key = max(long_, key=lambda r: r[1])
+            if worst[1] is None or share > worst[0]:
+                worst = (share, key[0], name, key[1], long_seconds)
         used_e = ej[np.isfinite(ej)]
         chans.append(ChannelHealth(
             channel=name, samples=n_used,
@@ -154,14 +199,29 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
             rms_ratio=float(np.sqrt(np.mean(used_e**2))) if n_used else float("nan"),
             autocorrelation=acf, nonwhite_share=nonwhite,
             longest_excursion_start=begin, longest_excursion_seconds=seconds,
+            long_excursion_seconds=long_seconds, long_excursion_share=share,
         ))
-    diverged = worst[0] > config.max_excursion_seconds
+    diverged = worst[1] is not None
+    limit = f"{config.max_excursion_seconds:g} s"
     if diverged:
-        message = (f"diverged: channel {worst[2]} left the chi-square bound at t = {worst[1]:.2f} s "
-                   f"for {worst[0]:.2f} s (limit {config.max_excursion_seconds:g} s)")
+        _, begin, name, seconds, total = worst
+        ch = next(c for c in chans if c.channel == name)
+        ends = any(r[0] == name and r[3] and r[1] == begin for r in long_runs)
+        why = ("and never came back" if ends else
+               f"({total:.1f} s out of bounds in all, {100 * ch.long_excursion_share:.0f} % of the record; "
+               f"limit {100 * config.max_excursion_share:g} %)")
+        message = (f"diverged: channel {name} left the chi-square bound at t = {begin:.2f} s "
+                   f"for {seconds:.2f} s {why}")
+        excursions = ()
     else:
-        message = "healthy: no channel out of its chi-square bound for more than " f"{config.max_excursion_seconds:g} s"
+        excursions = tuple(Excursion(c, b, s) for c, b, s, _ in sorted(long_runs, key=lambda r: r[1]))
+        if excursions:
+            message = ("healthy but outside its bounds for more than " + limit + " in " +
+                       "; ".join(f"{e.channel} from t = {e.start:.2f} s for {e.seconds:.2f} s" for e in excursions) +
+                       " (estimates there less trustworthy)")
+        else:
+            message = f"healthy: no channel out of its chi-square bound for more than {limit}"
     if nonwhite_channels:
         message += f"; innovations far from white in {', '.join(nonwhite_channels)}"
     return Health(diverged, worst[1] if diverged else None, worst[2] if diverged else None, message,
-                  tuple(chans), result.nis.copy(), win, tuple(nonwhite_channels))
+                  tuple(chans), result.nis.copy(), win, tuple(nonwhite_channels), excursions)

@@ -27,7 +27,7 @@ innovations are angles to be wrapped (:data:`WRAPPED_CHANNELS`).  Eq. (9) as res
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,8 +130,13 @@ def measurement_channels(aircraft: Aircraft, available: Iterable[str], attitude:
     return tuple(out)
 
 
-def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: StateLayout | None = None) -> MeasurementModel:
+def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: StateLayout | None = None,
+                      sigma: Mapping[str, float] | None = None) -> MeasurementModel:
     """Build the model of ``channels`` (any order; reordered to vector order) for ``aircraft``.
+
+    The noise sigma of each channel is its sensor's in the aircraft file, then the file's
+    ``filter.measurement_sigma``, then ``sigma`` (by channel name: e.g. the recording's own, from
+    :mod:`ebm.noise`).
 
     Raises
     ------
@@ -158,6 +163,7 @@ def measurement_model(aircraft: Aircraft, channels: Iterable[str], layout: State
     }
     base_sigma.update({v.name: v.sigma for v in s.vanes})
     base_sigma.update(override)  # keys checked when the aircraft file was read
+    base_sigma.update(sigma or {})
     vanes = tuple(
         _VaneTerm(v.name, v.kind, np.asarray(v.position, dtype=float), S.vane_scale(v.name), S.vane_bias(v.name))
         for v in s.vanes

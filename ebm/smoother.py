@@ -41,13 +41,21 @@ class SmootherResult:
     """Smoothed states ``x`` (N, n) and covariances ``P`` (N, n, n) at the sample times ``t`` (N,).
 
     The compiled smoother (:mod:`ebm.fastfilter`) keeps only the diagonal: ``P`` is None and
-    ``variance`` (N, n) holds diag P.
+    ``variance`` (N, n) holds diag P; it also computes the noise statistics of :mod:`ebm.noise`,
+    ``measurement_variance`` (N, m) and ``gm_statistic`` (N, 6).  The reference
+    (:func:`mbf_smoother` with ``adjoints=True``) keeps instead the adjoint variables after each
+    sample's update, ``lam_prior`` (N, n) and ``Lam_prior`` (N, n, n): lambda_k(-) and Lambda_k(-),
+    from which :mod:`ebm.noise` computes the same statistics.
     """
 
     t: np.ndarray
     x: np.ndarray
     P: np.ndarray | None = None
     variance: np.ndarray | None = None
+    measurement_variance: np.ndarray | None = None
+    gm_statistic: np.ndarray | None = None
+    lam_prior: np.ndarray | None = None
+    Lam_prior: np.ndarray | None = None
 
     def __post_init__(self):
         if self.P is None and self.variance is None:
@@ -60,14 +68,18 @@ class SmootherResult:
         return np.sqrt(np.clip(var, 0.0, None))
 
 
-def mbf_smoother(result: FilterResult, normalize: Callable[[np.ndarray], np.ndarray] | None = None) -> SmootherResult:
-    """Smooth a :class:`~ebm.ekf.FilterResult` backwards (Eqs. 27-36)."""
+def mbf_smoother(result: FilterResult, normalize: Callable[[np.ndarray], np.ndarray] | None = None,
+                 adjoints: bool = False) -> SmootherResult:
+    """Smooth a :class:`~ebm.ekf.FilterResult` backwards (Eqs. 27-36); ``adjoints`` keeps lambda_k(-) and
+    Lambda_k(-) (after each sample's update, Eqs. 33-34) in the result."""
     N, n = result.x_post.shape
     I = np.eye(n)
     lam = np.zeros(n)  # lambda_N(+): nothing after the last sample
     Lam = np.zeros((n, n))
     xs = np.empty((N, n))
     Ps = np.empty((N, n, n))
+    lams = np.empty((N, n)) if adjoints else None
+    Lams = np.empty((N, n, n)) if adjoints else None
     for k in range(N - 1, -1, -1):
         Pk = result.P_post[k]
         x = result.x_post[k] - Pk @ lam  # Eq. (35)
@@ -78,8 +90,10 @@ def mbf_smoother(result: FilterResult, normalize: Callable[[np.ndarray], np.ndar
         lam = A @ lam - result.HtDinv_dz[k]  # Eq. (33)
         Lam = A @ Lam @ A.T + result.HtDinvH[k]  # Eq. (34)
         Lam = 0.5 * (Lam + Lam.T)
+        if adjoints:
+            lams[k], Lams[k] = lam, Lam
         if k > 0:
             Phi = result.Phi[k]
             lam = Phi.T @ lam  # Eq. (31), exact over the interval
             Lam = Phi.T @ Lam @ Phi  # Eq. (32)
-    return SmootherResult(t=result.t, x=xs, P=Ps)
+    return SmootherResult(t=result.t, x=xs, P=Ps, lam_prior=lams, Lam_prior=Lams)

@@ -131,9 +131,13 @@ def test_estimate_writes_smoothed_and_innovations(simulated, tmp_path, capsys):
 
 
 def test_estimate_reports_a_diverged_log_and_exits_1(simulated, tmp_path, capsys):
-    """A log with sign-swapped alpha vanes: a one-line diverged report, no smoothed file, exit status 1."""
+    """A log with sign-swapped alpha vanes: a one-line diverged report, no smoothed file, exit status 1.
+
+    The elevator pumping moves alpha by several degrees, so the swap contradicts the kinematics throughout
+    (in the Dutch roll alpha hardly moves, and a swapped vane is a vane bias the filter takes on in a few
+    seconds: kept, with the excursion reported)."""
     out, _ = simulated
-    src = (out / "logs" / "02-dutch-roll.csv").read_text().splitlines()
+    src = (out / "logs" / "01-elevator-pumping.csv").read_text().splitlines()
     header = src[[i for i, l in enumerate(src) if not l.startswith("#")][0]].split(",")
     cols = [j for j, h in enumerate(header) if h.startswith("alpha_")]
     rows = []
@@ -151,7 +155,8 @@ def test_estimate_reports_a_diverged_log_and_exits_1(simulated, tmp_path, capsys
     code = main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1 and "diverged" in err and "no smoothed file" in err
-    assert not (res / "smoothed" / "02-dutch-roll.csv").exists() and (res / "innovations" / "02-dutch-roll.csv").exists()
+    assert not (res / "smoothed" / "01-elevator-pumping.csv").exists()
+    assert (res / "innovations" / "01-elevator-pumping.csv").exists()
 
 
 def test_estimate_refuses_an_unreadable_log_cleanly(tmp_path, capsys):
@@ -182,10 +187,10 @@ def test_estimate_refuses_duplicate_maneuver_names_and_a_file_as_out(simulated, 
 def test_a_diverged_rerun_removes_the_old_smoothed_file(simulated, tmp_path, capsys):
     """With --force, a maneuver that now diverges loses its earlier smoothed file instead of keeping a stale one."""
     out, _ = simulated
-    log = out / "logs" / "02-dutch-roll.csv"
+    log = out / "logs" / "01-elevator-pumping.csv"
     res = tmp_path / "est"
     assert main(["estimate", "--aircraft", str(out / "aircraft.json"), str(log), "--out", str(res), "--quiet"]) == 0
-    assert (res / "smoothed" / "02-dutch-roll.csv").exists()
+    assert (res / "smoothed" / "01-elevator-pumping.csv").exists()
     lines = log.read_text().splitlines()
     header_at = [i for i, l in enumerate(lines) if not l.startswith("#")][0]
     j = lines[header_at].split(",").index("alpha_r [rad]")
@@ -194,10 +199,10 @@ def test_a_diverged_rerun_removes_the_old_smoothed_file(simulated, tmp_path, cap
         cells = lines[i].split(",")
         cells[j], cells[k] = repr(-float(cells[j])), repr(-float(cells[k]))
         lines[i] = ",".join(cells)
-    bad = tmp_path / "02-dutch-roll.csv"
+    bad = tmp_path / "01-elevator-pumping.csv"
     bad.write_text("\n".join(lines) + "\n")
     assert main(["estimate", "--aircraft", str(out / "aircraft.json"), str(bad), "--out", str(res), "--quiet", "--force"]) == 1
-    assert not (res / "smoothed" / "02-dutch-roll.csv").exists()
+    assert not (res / "smoothed" / "01-elevator-pumping.csv").exists()
     assert "diverged" in capsys.readouterr().err
 
 

@@ -74,3 +74,34 @@ def test_a_single_outlier_is_no_divergence_and_is_timed_where_it_is():
     c = h.channel_health("y1")
     assert not h.diverged
     assert c.longest_excursion_start == pytest.approx(DT * 200) and DT <= c.longest_excursion_seconds < 0.5
+
+
+def _burst(start_s, stop_s, seed=7):
+    """The consistent linear filter on data whose channel y2 (the one without a bias state to absorb an offset) is
+    offset by 8 sigma from start_s to stop_s."""
+    A, Q, C, R = _system()
+    _, z = _simulate(A, Q, C, R, 900, np.random.default_rng(seed))
+    t = DT * np.arange(900)
+    z[(t >= start_s) & (t < stop_s), 1] += 8.0 * np.sqrt(R[1, 1] + 0.05)
+    res = ekf(_model(A, Q, C, R, substeps=4), t, z, np.zeros(6), np.eye(6))
+    return assess(res, ("y1", "y2", "y3"), HealthConfig(window_seconds=1.0, max_excursion_seconds=2.0)), t[-1] + DT
+
+
+def test_a_brief_disagreement_is_kept_with_its_window_reported():
+    """Bad data for a few seconds in the middle of the record: the filter leaves its bound and comes back; the run is
+    kept (not diverged) and the excursion is reported with its channel, start and duration."""
+    h, duration = _burst(10.0, 14.0)
+    assert not h.diverged and h.outside_bounds and duration > 30
+    (e,) = [e for e in h.excursions if e.channel == "y2"]
+    assert 9.5 <= e.start <= 11.0 and 2.0 < e.seconds <= 5.0
+    assert "outside its bounds" in h.message and "y2 from t = " in h.message
+    assert h.channel_health("y2").long_excursion_share == pytest.approx(e.seconds / duration)
+
+
+def test_data_that_disagree_to_the_end_or_for_long_are_divergence():
+    """The same disagreement lasting to the end of the record (the filter never comes back), or for more than a
+    quarter of it in the middle, is divergence, with the reason in the message."""
+    h, _ = _burst(25.0, 1e9)
+    assert h.diverged and h.channel == "y2" and "never came back" in h.message and not h.excursions
+    h, duration = _burst(5.0, 20.0)
+    assert h.diverged and h.channel == "y2" and "% of the record" in h.message
