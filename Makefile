@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test test-slow bench bench-batch bench-load clean help
+.PHONY: demo test test-slow bench bench-batch bench-load bench-jsbsim clean help
 
 help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
@@ -13,6 +13,7 @@ help:
 	@echo "make bench      the estimation benchmark against a filterpy baseline and a 1-hour log (one core, ~15 min); writes benchmarks/estimation.json"
 	@echo "make bench-batch  batch estimation throughput with 1, 2 and 4 workers (processes and Dask); writes benchmarks/batch.json"
 	@echo "make bench-load   200 uploads and 2,000 coefficient queries at concurrency 16 against its own ebm serve (~1 min); writes benchmarks/load.json"
+	@echo "make bench-jsbsim accuracy against an independent truth: ebm on a JSBSim SGS 2-33 campaign (into benchmarks/out/jsbsim/) scored against JSBSim's aerodynamics (~1 min); writes benchmarks/jsbsim_accuracy.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
@@ -46,6 +47,9 @@ bench-batch: $(VENV)/.installed-test
 
 bench-load: $(VENV)/.installed-test
 	$(PY) benchmarks/load.py --json benchmarks/load.json
+
+bench-jsbsim: $(VENV)/.installed-test
+	$(PY) benchmarks/jsbsim_accuracy.py --out benchmarks/out/jsbsim --json benchmarks/jsbsim_accuracy.json
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache
