@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from .maneuver import is_vane
-from .states import StateLayout
+from .states import SENSOR_CALIBRATIONS, StateLayout
 
 __all__ = [
     "Aircraft",
@@ -66,6 +66,7 @@ __all__ = [
     "TABLE1_ALPHA_EDGES_DEG",
     "TABLE1_BETA_EDGES_DEG",
     "FILTER_KEYS",
+    "CALIBRATION_GROUPS",
 ]
 
 #: Table 1 of the paper: angle-of-attack band edges [deg] (columns 1..10).
@@ -100,12 +101,24 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
 #: from the recording: "auto" the sigmas marked auto (or not given) and, when there are any, the
 #: intensities of the force and moment processes; true every sigma (the given ones as starting
 #: values) and the intensities; false none (an auto sigma then takes the white-noise level of its
-#: channel's samples); ``noise_iterations`` (int >= 1, default 10) the most filter and smoother
-#: passes of that estimation.
+#: channel's samples); ``noise_iterations`` (int >= 1, default 8) the most filter and smoother
+#: passes of that estimation; ``calibrations`` (a list; default none, the paper's nine) further sensor
+#: calibrations the filter estimates as random constants, by group (:data:`CALIBRATION_GROUPS`) or by
+#: state name (:data:`ebm.states.SENSOR_CALIBRATIONS`).
 FILTER_KEYS: tuple[str, ...] = (
     "initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds", "use_attitude_reference",
     "health_window_seconds", "divergence_seconds", "divergence_share", "estimate_noise", "noise_iterations",
+    "calibrations",
 )
+
+#: Groups of further sensor calibrations (``filter.calibrations``) and their states.
+CALIBRATION_GROUPS: Mapping[str, tuple[str, ...]] = FrozenMap({
+    "accelerometer_bias": ("ax_bias", "ay_bias", "az_bias"),
+    "angular_accelerometer_bias": ("pdot_bias", "qdot_bias", "rdot_bias"),
+    "airspeed_bias": ("V_bias",),
+    "airspeed_scale": ("V_scale",),
+    "attitude_bias": ("phi_bias", "theta_bias"),
+})
 
 _CONTROL_RE = re.compile(r"^d[a-z][a-z0-9_]*$")
 
@@ -217,8 +230,9 @@ class Aircraft:
 
     @property
     def layout(self) -> StateLayout:
-        """The estimation state layout for this aircraft's vanes (38 states with the paper's three)."""
-        return StateLayout(vanes=tuple(v.name for v in self.sensors.vanes))
+        """The estimation state layout for this aircraft's vanes (38 states with the paper's three) and the
+        further calibrations its ``filter.calibrations`` asks for."""
+        return StateLayout(vanes=tuple(v.name for v in self.sensors.vanes), sensor_cal=tuple(self.filter.get("calibrations", ())))
 
     def replace(self, **changes) -> "Aircraft":
         """A copy with ``changes`` applied (as ``dataclasses.replace``), validated again."""
@@ -455,12 +469,40 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
         if v not in ("auto", True, False) or (not isinstance(v, bool) and v != "auto"):
             raise AircraftError(f"{source}: filter.estimate_noise = {json_like(v)}: must be \"auto\", true or false")
         out["estimate_noise"] = v
+    if "calibrations" in d:
+        v = d["calibrations"]
+        if not isinstance(v, (list, tuple)) or not all(isinstance(c, str) for c in v):
+            raise AircraftError(f"{source}: filter.calibrations = {json_like(v)}: must be a list of calibration names")
+        states = []
+        for c in v:
+            if c in CALIBRATION_GROUPS:
+                states.extend(CALIBRATION_GROUPS[c])
+            elif c in SENSOR_CALIBRATIONS:
+                states.append(c)
+            else:
+                hint = ("; the gyro biases b_p, b_q, b_r are always estimated" if c in ("gyro_bias", "p_bias", "q_bias", "r_bias")
+                        else "; the filter cannot estimate the scale factors of accelerometers and gyros (ebm.states): "
+                             "the data compatibility check does" if "scale" in c else "")
+                raise AircraftError(f"{source}: filter.calibrations: unknown calibration '{c}'{hint} (groups: "
+                                    f"{', '.join(CALIBRATION_GROUPS)}; or state names such as ax_bias, p_scale)")
+        out["calibrations"] = tuple(x for x in SENSOR_CALIBRATIONS if x in states)
     if "noise_iterations" in d:
         n = d["noise_iterations"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise AircraftError(f"{source}: filter.noise_iterations = {json_like(n)}: must be an integer >= 1")
         out["noise_iterations"] = n
     return FrozenMap(out)
+
+
+def _calibration_states(filter_d) -> list[str]:
+    """The state names of a raw ``filter.calibrations`` (its groups expanded; unknown names left to ``_filter``)."""
+    raw = filter_d.get("calibrations", []) if isinstance(filter_d, Mapping) else []
+    if not isinstance(raw, (list, tuple)):
+        return []
+    out = []
+    for c in raw:
+        out.extend(CALIBRATION_GROUPS.get(c, (c,)) if isinstance(c, str) else ())
+    return [c for c in out if c in SENSOR_CALIBRATIONS]
 
 
 def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
@@ -518,7 +560,8 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
     notes = d.get("notes", {})
     if not isinstance(notes, Mapping) or not all(isinstance(v, str) for v in notes.values()):
         raise AircraftError(f"{source}: notes = {json_like(notes)}: must be an object of text values")
-    layout = StateLayout(vanes=tuple(v.name for v in sensors.vanes))
+    layout = StateLayout(vanes=tuple(v.name for v in sensors.vanes),
+                         sensor_cal=tuple(_calibration_states(d.get("filter", {}))))
     return Aircraft(
         name=name.strip(),
         mass=_number(source, d["mass"], "mass", positive=True),

@@ -70,11 +70,11 @@ from .health import Health, HealthConfig, assess
 from .maneuver import DEFAULT_TRIM_SECONDS, Maneuver
 from .noise import NoiseConfig, NoiseEstimate, estimate_noise, white_noise_sigma
 from .smoother import SmootherResult, mbf_smoother
-from .states import GM_QUANTITIES, StateLayout
+from .states import GM_QUANTITIES, StateLayout, sensor_calibration, state_unit
 
 __all__ = [
     "Tuning", "SmoothedHistory", "EstimationError", "EstimationProblem", "estimate", "estimation_problem",
-    "initial_state", "tuning_for", "filter_and_smooth", "noise_plan", "noise_tuning",
+    "initial_state", "tuning_for", "filter_and_smooth", "noise_plan", "noise_tuning", "Calibration", "SEPARABLE_RATIO",
     "DEFAULT_INITIAL_SIGMA", "DEFAULT_MODEL_NOISE", "ATTITUDE_GATE_DEG",
 ]
 
@@ -92,7 +92,18 @@ DEFAULT_INITIAL_SIGMA: Mapping[str, float] = FrozenMap({
     "gyro_bias": 0.0035,  # [rad/s] 0.2 deg/s: rate gyros calibrated before flight
     "vane_scale": 0.05,  # [-]
     "vane_bias": 0.02,  # [rad]
+    # the further sensor calibrations (filter.calibrations; ebm.states.SENSOR_CALIBRATIONS)
+    "accelerometer_bias": 0.2,  # [m/s^2] 0.02 g
+    "angular_accelerometer_bias": 0.05,  # [rad/s^2]
+    "airspeed_bias": 1.0,  # [m/s]
+    "airspeed_scale": 0.05,  # [-]
+    "attitude_bias": 0.01,  # [rad] 0.6 deg
 })
+
+#: the group of each further calibration's channel, for its P0 sigma (DEFAULT_INITIAL_SIGMA)
+_CAL_GROUP = {"ax": "accelerometer", "ay": "accelerometer", "az": "accelerometer", "pdot": "angular_accelerometer",
+              "qdot": "angular_accelerometer", "rdot": "angular_accelerometer", "p": "gyro", "q": "gyro", "r": "gyro",
+              "V": "airspeed", "phi": "attitude", "theta": "attitude"}
 
 #: Process-noise spectral densities of the non-Gauss-Markov states (model error), SI per second.
 DEFAULT_MODEL_NOISE: Mapping[str, float] = FrozenMap({
@@ -160,6 +171,9 @@ def _group(name: str) -> str:
         if name.endswith(suffix) and name[: -len(suffix)] in GM_QUANTITIES:
             base = name[: -len(suffix)]
             return ("force" if base in "XYZ" else "moment") + suffix
+    cal = sensor_calibration(name)
+    if cal is not None:
+        return f"{_CAL_GROUP[cal[0]]}_{cal[1]}"
     if name.startswith("b_"):
         return "gyro_bias"
     if name.endswith("_scale"):
@@ -312,6 +326,8 @@ class SmoothedHistory:
     smoother_result: SmootherResult | None = None
     noise: NoiseEstimate | None = None
     measurement_sigma: Mapping[str, float] = field(default_factory=lambda: FrozenMap({}))
+    #: the prior (P0) standard deviation of each calibration state
+    calibration_prior: Mapping[str, float] = field(default_factory=lambda: FrozenMap({}))
 
     def state(self, name: str) -> np.ndarray:
         """Smoothed history of the state called ``name``, shape (N,)."""
@@ -323,6 +339,36 @@ class SmoothedHistory:
         S = self.layout
         idx = range(S.n)[S.CAL]
         return {S.names[i]: (float(self.x[0, i]), float(self.sigma[0, i])) for i in idx}
+
+    def calibrations(self) -> tuple["Calibration", ...]:
+        """Every calibration state with its value, standard error, prior sigma and whether the data separate it
+        (:class:`Calibration`)."""
+        out = []
+        for name, (value, sigma) in self.calibration.items():
+            prior = float(self.calibration_prior.get(name, float("nan")))
+            out.append(Calibration(name, value, sigma, prior, state_unit(name),
+                                   bool(sigma <= SEPARABLE_RATIO * prior) if np.isfinite(prior) and prior > 0 else True))
+        return tuple(out)
+
+
+#: A calibration the data separate from the states: its smoothed sigma at most this share of its prior's
+#: (the recording has taken away at least three quarters of its variance)
+SEPARABLE_RATIO = 0.5
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration constant as the smoother estimated it: ``value`` and ``sigma`` (SI, ``unit``), the prior
+    sigma it started from, and ``separable``: whether the data determined it (sigma at most
+    :data:`SEPARABLE_RATIO` of the prior's); where they did not, its value is the prior's with noise and
+    says nothing about the sensor."""
+
+    name: str
+    value: float
+    sigma: float
+    prior_sigma: float
+    unit: str
+    separable: bool
 
 
 def _normalize_quaternion(layout: StateLayout):
@@ -465,6 +511,7 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
         dropped_channels=problem.dropped_channels,
         filter_result=fr if keep_filter else None, smoother_result=sm if keep_filter else None,
         noise=noise, measurement_sigma=FrozenMap(dict(zip(channels, np.sqrt(np.diag(problem.model.R)).tolist()))),
+        calibration_prior=FrozenMap({layout.names[i]: float(np.sqrt(problem.P0[i, i])) for i in range(layout.n)[layout.CAL]}),
     )
 
 

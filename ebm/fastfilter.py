@@ -155,8 +155,9 @@ assert _G0 == _NK and _C0 == _G1 and _NGM * _GMO == _NG, "the kernel's blocks K,
 _AX, _AY, _AZ, _PDOT, _QDOT, _RDOT, _PM, _QM, _RM, _VM, _ALPHA, _BETA, _HM, _PHI, _THETA, _PSI = range(16)
 _CODES = {"ax": _AX, "ay": _AY, "az": _AZ, "pdot": _PDOT, "qdot": _QDOT, "rdot": _RDOT,
           "p": _PM, "q": _QM, "r": _RM, "V": _VM, "h": _HM, "phi": _PHI, "theta": _THETA, "psi": _PSI}
-#: the most non-zeros of one row of H (a vane: u v w p q r, scale, bias)
-_H_WIDTH = 8
+#: the most non-zeros of one row of H (an accelerometer with its further calibrations: p q r L M N, the
+#: force, scale, bias; a vane: u v w p q r, scale, bias)
+_H_WIDTH = 9
 
 #: relative agreement the model check asks of the callbacks and the kernel's f, F, h, H
 _CHECK_TOLERANCE = 1e-9
@@ -171,8 +172,9 @@ class KernelModel(NamedTuple):
     FKG (11, 18)      F_KG, and FGG (6, 3, 3) the diagonal blocks of F_GG: the constant blocks of F
     kind (m,)         channel code per row of z
     pos (m, 3)        sensor position per row [m] (accelerometer, probe, vane; zero otherwise)
-    cal (m, 2)        scale-factor and bias state of a vane row (-1 otherwise)
-    hcol (m, 8)       the columns of H a row can fill (-1 pads)
+    cal (m, 2)        scale-factor and bias state of a row: a vane's, or the further sensor calibrations
+                      of another channel (:data:`ebm.states.SENSOR_CALIBRATIONS`); -1 where none
+    hcol (m, 9)       the columns of H a row can fill (-1 pads)
     """
 
     cst: np.ndarray
@@ -365,11 +367,10 @@ def _measure(x, km, y, H, scratch):
             for j in range(3):
                 H[i, _IP + j] = J[c, j]
                 H[i, _MOMENT_COLS[j]] = J[c, 3 + j]
-        elif kind <= _RM:  # Eq. (11): rate gyros with their biases
+        elif kind <= _RM:  # Eq. (11): rate gyros (their biases below, after any scale factor)
             c = kind - _PM
-            y[i] = x[_IP + c] + x[_IBP + c]
+            y[i] = x[_IP + c]
             H[i, _IP + c] = 1.0
-            H[i, _IBP + c] = 1.0
         elif kind == _VM or kind == _ALPHA or kind == _BETA:  # Eqs. (12)-(17) at the sensor's position
             u1 = u + (q * rz - r * ry)  # Eq. (13): v + omega x r
             v1 = v + (r * rx - p * rz)
@@ -424,6 +425,21 @@ def _measure(x, km, y, H, scratch):
                 root = math.sqrt(max(1.0 - s * s, 1e-12))
                 for j in range(4):
                     H[i, _IQ0 + j] = (dnum[j] / n2 - (num / n2**2) * 2 * qv[j]) / root
+        if kind != _ALPHA and kind != _BETA:  # further calibrations: (1 + scale) y + bias
+            si, bi = km.cal[i, 0], km.cal[i, 1]
+            if si >= 0:
+                raw = y[i]
+                gain = 1.0 + x[si]
+                for j in range(H.shape[1]):
+                    H[i, j] *= gain
+                H[i, si] = raw
+                y[i] = gain * raw
+            if bi >= 0:
+                y[i] += x[bi]
+                H[i, bi] = 1.0
+            if kind >= _PM and kind <= _RM:  # Eq. (11): the gyro's bias
+                y[i] += x[_IBP + kind - _PM]
+                H[i, _IBP + kind - _PM] = 1.0
 
 
 # =================================================================================================
@@ -1386,19 +1402,21 @@ def _h_pattern(code: int, cal) -> list[int]:
     S = _S
     rates = [S.IP, S.IQ, S.IR]
     moments = [S.IL, S.IM, S.IN]
-    if code <= _AZ:
-        return rates + moments + [(S.IX, S.IY, S.IZ)[code - _AX]]
-    if code <= _RDOT:
-        return rates + moments
-    if code <= _RM:
-        return [rates[code - _PM], S.GYRO_BIAS.start + code - _PM]
-    if code == _VM:
-        return [S.IU, S.IV, S.IW] + rates
     if code in (_ALPHA, _BETA):
         return [S.IU, S.IV, S.IW] + rates + [int(cal[0]), int(cal[1])]
-    if code == _HM:
-        return [S.ZPOS]
-    return list(range(S.QUAT.start, S.QUAT.stop))
+    if code <= _AZ:
+        cols = rates + moments + [(S.IX, S.IY, S.IZ)[code - _AX]]
+    elif code <= _RDOT:
+        cols = rates + moments
+    elif code <= _RM:
+        cols = [rates[code - _PM], S.GYRO_BIAS.start + code - _PM]
+    elif code == _VM:
+        cols = [S.IU, S.IV, S.IW] + rates
+    elif code == _HM:
+        cols = [S.ZPOS]
+    else:
+        cols = list(range(S.QUAT.start, S.QUAT.stop))
+    return cols + [int(c) for c in cal if c >= 0]
 
 
 def kernel_model(mm: MeasurementModel) -> KernelModel:
@@ -1441,6 +1459,7 @@ def kernel_model(mm: MeasurementModel) -> KernelModel:
                 pos[i] = mm.accelerometer_position
             elif kind[i] == _VM:
                 pos[i] = mm.airspeed_position
+            cal[i] = (layout.calibration_of(ch, "scale"), layout.calibration_of(ch, "bias"))
         else:
             raise ValueError(f"channel '{ch}' is not one the kernel knows")
         cols = _h_pattern(int(kind[i]), cal[i])

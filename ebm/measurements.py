@@ -15,6 +15,11 @@ channel                   model                                                 
 ``phi theta psi``         3-2-1 Euler angles of the quaternion (optional)       extension
 ========================  ===================================================  ==========
 
+Where the layout carries further calibrations of a channel (:data:`ebm.states.SENSOR_CALIBRATIONS`,
+``filter.calibrations`` of the aircraft file), its measurement is ``(1 + scale) y + bias`` of the
+``y`` above (a rate gyro's: ``(1 + scale) p + b_p``), the paper's vane form carried to the other
+sensors; an extension of the paper.
+
 ``(u1, v1, w1) = v + omega x r`` is the air-relative velocity at a sensor,
 Eq. (13); every vane has its own position and its own scale-factor and bias
 states.  The attitude reference ``phi theta psi`` is not one of the paper's
@@ -224,8 +229,7 @@ def h(t, x, u, model: MeasurementModel) -> np.ndarray:
             out["ax"] = X - (q * q + r * r) * rx + (p * q - rd) * ry + (p * r + qd) * rz  # Eq. (9)
             out["ay"] = Y - (p * p + r * r) * ry + (p * q + rd) * rx + (q * r - pd) * rz
             out["az"] = Z - (p * p + q * q) * rz + (p * r - qd) * rx + (q * r + pd) * ry
-    bp, bq, br = np.moveaxis(x[..., S.GYRO_BIAS], -1, 0)
-    out["p"], out["q"], out["r"] = p + bp, q + bq, r + br  # Eq. (11)
+    out["p"], out["q"], out["r"] = p, q, r  # Eq. (11): the biases are added after any scale factor, below
     if "V" in ch:
         out["V"] = np.linalg.norm(_local_velocity(x, S, model.airspeed_position), axis=-1)  # Eq. (12)
     for vane in model.vanes:
@@ -235,6 +239,15 @@ def h(t, x, u, model: MeasurementModel) -> np.ndarray:
     out["h"] = -x[..., S.ZPOS]  # Eq. (18)
     if ch & set(ATTITUDE):
         out.update(zip(ATTITUDE, _euler(x[..., S.QUAT])[0]))
+    for c in model.channels:
+        si, bi = S.calibration_of(c, "scale"), S.calibration_of(c, "bias")
+        if si >= 0:
+            out[c] = (1.0 + x[..., si]) * out[c]
+        if bi >= 0:
+            out[c] = out[c] + x[..., bi]
+    for k, c in enumerate(("p", "q", "r")):
+        if c in ch:
+            out[c] = out[c] + x[..., S.GYRO_BIAS.start + k]  # Eq. (11)
     return np.stack([out[c] for c in model.channels], axis=-1)
 
 
@@ -292,7 +305,6 @@ def jacobian(t, x, u, model: MeasurementModel) -> np.ndarray:
     for k, c in enumerate(("p", "q", "r")):
         if c in rows:
             H[..., rows[c], S.IP + k] = 1.0
-            H[..., rows[c], S.GYRO_BIAS.start + k] = 1.0
     if "V" in rows:
         v1 = _local_velocity(x, S, model.airspeed_position)
         unit = v1 / np.linalg.norm(v1, axis=-1, keepdims=True)
@@ -320,4 +332,26 @@ def jacobian(t, x, u, model: MeasurementModel) -> np.ndarray:
         for c, g in zip(ATTITUDE, grads):
             if c in rows:
                 H[..., rows[c], S.QUAT] = g
+    if S.sensor_cal:  # (1 + scale) y + bias: the row scaled, d/d scale = the unscaled y
+        raw = None
+        for c, i in rows.items():
+            si, bi = S.calibration_of(c, "scale"), S.calibration_of(c, "bias")
+            if si >= 0:
+                if raw is None:
+                    raw = h(t, _without_sensor_cal(x, S), u, model)
+                H[..., i, :] *= (1.0 + x[..., si])[..., None]
+                H[..., i, si] = raw[..., i] - (x[..., S.GYRO_BIAS.start + ("p", "q", "r").index(c)] if c in ("p", "q", "r") else 0.0)
+            if bi >= 0:
+                H[..., i, bi] = 1.0
+    for k, c in enumerate(("p", "q", "r")):
+        if c in rows:
+            H[..., rows[c], S.GYRO_BIAS.start + k] = 1.0
     return H
+
+
+def _without_sensor_cal(x, S: StateLayout) -> np.ndarray:
+    """``x`` with its further calibrations zero: :func:`h` of it is each channel's unscaled, unbiased value
+    (the gyros' with their paper biases)."""
+    x0 = np.array(x, dtype=float, copy=True)
+    x0[..., S.SENSOR_CAL] = 0.0
+    return x0

@@ -222,3 +222,36 @@ def test_attitude_reference_is_gated_where_the_pitch_is_unknown_or_near_vertical
     assert gated[100:110].all() and gated.sum() > 20
     assert not used[gated, j_phi].any() and not used[gated, j_psi].any()
     assert used[~gated, j_phi].all()
+
+
+def test_accelerometer_biases_are_recovered_and_unseparable_calibrations_said_so(default_campaign):
+    """Accelerometer biases added to a log (0.15, -0.1, 0.2 m/s^2) come back within 3 sigma as filter states
+    (filter.calibrations) with the attitude reference; an attitude bias without the attitude reference is
+    reported not separable (its sigma stays its prior's)."""
+    c = default_campaign
+    m = c.maneuvers[8].log
+    bias = {"ax": 0.15, "ay": -0.1, "az": 0.2}
+    log = _with(m, **{k: m[k] + b for k, b in bias.items()})
+    ac = c.aircraft.replace(filter={"calibrations": ["accelerometer_bias", "attitude_bias"]})
+    sh = estimate(log, ac, tuning_for(ac, use_attitude_reference=True))
+    cal = {k.name: k for k in sh.calibrations()}
+    for k, b in bias.items():
+        est = cal[f"{k}_bias"]
+        assert est.separable and abs(est.value - b) < 3 * est.sigma and est.sigma < 0.05, (k, est)
+        assert est.unit == "m/s^2" and est.prior_sigma == pytest.approx(0.2)
+    blind = {k.name: k for k in estimate(log, ac).calibrations()}
+    assert not blind["phi_bias"].separable and blind["phi_bias"].sigma == pytest.approx(blind["phi_bias"].prior_sigma)
+
+
+@pytest.mark.parametrize("calibrations, message", [
+    (["gyro_scale"], "unknown calibration 'gyro_scale'; the filter cannot estimate the scale factors"),
+    (["p_bias"], "the gyro biases b_p, b_q, b_r are always estimated"),
+    ("ax_bias", "must be a list"),
+])
+def test_bad_calibration_lists_are_refused(default_campaign, calibrations, message):
+    from ebm.aircraft import aircraft_from_dict, aircraft_to_dict
+
+    d = aircraft_to_dict(default_campaign.aircraft)
+    d["filter"]["calibrations"] = calibrations
+    with pytest.raises(ValueError, match=message):
+        aircraft_from_dict(d, source="ac.json")

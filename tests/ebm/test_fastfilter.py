@@ -292,3 +292,10 @@ def test_stored_bytes_per_sample_is_what_the_kernel_allocates(campaign):
     total = sum(a.nbytes for a in kept) + sum(a.nbytes for a in stored)
     assert total == N * fastfilter.stored_bytes_per_sample(problem.layout.n, m)
     assert fastfilter.stored_bytes_per_sample() * 180_000 < 4e9  # a 1-hour 50 Hz log in well under 24 GB
+
+
+def test_further_sensor_calibrations_reach_the_kernel(campaign):
+    """Accelerometer, angular-accelerometer, airspeed and attitude calibrations as states: compiled = reference."""
+    ac = campaign.aircraft.replace(filter={"calibrations": ["accelerometer_bias", "angular_accelerometer_bias",
+                                                             "airspeed_bias", "airspeed_scale", "attitude_bias"]})
+    assert_equal_to_reference(_problem(campaign.maneuvers[4].log, ac, use_attitude_reference=True))

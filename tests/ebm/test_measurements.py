@@ -107,3 +107,33 @@ def test_attitude_reference_channels_and_their_jacobian():
         H = Mm.jacobian(0.0, x, None, model)
         worst = max(worst, max_relative_error(H, central_difference(lambda z: Mm.h(0.0, z, None, model), x)))
     assert worst < 1e-6
+
+
+CALIBRATED = ("ax_bias", "ay_bias", "az_bias", "pdot_bias", "qdot_bias", "rdot_bias", "V_bias", "V_scale",
+              "phi_bias", "theta_bias")
+
+
+def test_further_calibrations_enter_as_scale_and_bias_with_their_jacobian():
+    """With further calibrations in the layout, a channel reads (1 + scale) y + bias of its uncalibrated value
+    (checked against h with the calibrations zero), and H still equals the central differences."""
+    ac = builtin_aircraft().replace(filter={"calibrations": list(CALIBRATED)})
+    S = ac.layout
+    assert S.sensor_cal == CALIBRATED and S.n == 38 + len(CALIBRATED)
+    model = Mm.measurement_model(ac, ALL_2_32 + ["phi", "theta", "psi"])
+    rng = np.random.default_rng(5)
+    x = random_state(model.layout, rng)
+    x[S.SENSOR_CAL] = rng.normal(0.0, 0.05, len(CALIBRATED))
+    bare = x.copy()
+    bare[S.SENSOR_CAL] = 0.0
+    y, y0 = Mm.h(0.0, x, None, model), Mm.h(0.0, bare, None, model)
+    ch = model.channels
+    for c in ("ax", "ay", "az", "pdot", "qdot", "rdot", "phi", "theta"):
+        assert y[ch.index(c)] == pytest.approx(y0[ch.index(c)] + x[S.index(f"{c}_bias")], rel=1e-12, abs=1e-12)
+    assert y[ch.index("V")] == pytest.approx((1 + x[S.index("V_scale")]) * y0[ch.index("V")] + x[S.index("V_bias")])
+    for c in ("p", "q", "r", "alpha_r", "h", "psi"):
+        assert y[ch.index(c)] == y0[ch.index(c)]
+    states = [x] + [random_state(model.layout, rng) for _ in range(30)]
+    for z in states[1:]:
+        z[S.SENSOR_CAL] = rng.normal(0.0, 0.05, len(CALIBRATED))
+    worst = worst_jacobian_error(lambda z: Mm.h(0.0, z, None, model), lambda z: Mm.jacobian(0.0, z, None, model), states)
+    assert worst < 1e-6

@@ -77,3 +77,20 @@ def test_truth_layout_partitions_its_vector():
     assert list(names[t.ACT]) == ["act_de", "act_da", "act_dr", "act_dsp"]
     assert names[t.control_index("dsp")] == "act_dsp"
     assert list(names[t.EXTRA]) == ["separation-lag.x"] and t.n == 18
+
+
+def test_further_sensor_calibrations_extend_the_calibrations():
+    """Sensor calibrations sit after the vanes' in CAL (in the fixed order of SENSOR_CALIBRATIONS), before any
+    augmented states, with their units; unknown ones are refused."""
+    from ebm.states import SENSOR_CALIBRATIONS, state_unit
+
+    L = StateLayout(sensor_cal=("V_scale", "az_bias"), extra=("lag",))
+    assert L.sensor_cal == ("az_bias", "V_scale") and L.n == 38 + 2 + 1
+    assert L.names[L.SENSOR_CAL] == ("az_bias", "V_scale") and L.names[L.EXTRA] == ("lag",)
+    assert L.names[L.CAL][-2:] == ("az_bias", "V_scale") and L.CAL.stop == L.EXTRA.start
+    assert L.calibration_of("az", "bias") == L.index("az_bias") and L.calibration_of("ax", "bias") == -1
+    assert L.extend(["more"]).sensor_cal == L.sensor_cal
+    assert state_unit("az_bias") == "m/s^2" and state_unit("V_scale") == "-" and state_unit("theta_bias") == "rad"
+    assert "p_scale" not in SENSOR_CALIBRATIONS and "h_bias" not in SENSOR_CALIBRATIONS
+    with pytest.raises(ValueError, match="unknown sensor calibrations"):
+        StateLayout(sensor_cal=("p_scale",))
