@@ -15,6 +15,11 @@ from the centre of mass)::
     aero_reference            [m] (3,), default [0, 0, 0]: moment reference point of
                               the identified moment coefficients
     engine_angular_momentum   [kg m^2/s] (3,), default [0, 0, 0] (no rotating parts)
+    engines                   optional list (extension) of {name, position (3,) [m], direction (3,)
+                              the thrust line (normalised; default [1, 0, 0]), thrust_channel: the
+                              log channel of its thrust [N]}: thrust is taken out of the measured
+                              forces and moments before the aerodynamic coefficients are formed,
+                              and put back in the validation flight
     controls                  list of control names, default ["de", "da", "dr"];
                               must hold de, da, dr; others named d<name>
     sensors                   required:
@@ -50,18 +55,22 @@ from typing import Any
 
 import numpy as np
 
-from .maneuver import is_vane
+from .maneuver import channel_quantity, is_vane
 from .states import SENSOR_CALIBRATIONS, StateLayout
 
 __all__ = [
     "Aircraft",
     "AircraftError",
     "Inertia",
+    "Engine",
     "Vane",
     "Sensors",
     "SubspaceConfig",
     "aircraft_from_dict",
     "aircraft_to_dict",
+    "for_maneuver",
+    "MASS_METADATA",
+    "compatibility_config",
     "DEFAULT_SIGMA",
     "TABLE1_ALPHA_EDGES_DEG",
     "TABLE1_BETA_EDGES_DEG",
@@ -101,15 +110,21 @@ DEFAULT_SIGMA: Mapping[str, float] = FrozenMap(
 #: from the recording: "auto" the sigmas marked auto (or not given) and, when there are any, the
 #: intensities of the force and moment processes; true every sigma (the given ones as starting
 #: values) and the intensities; false none (an auto sigma then takes the white-noise level of its
-#: channel's samples); ``noise_iterations`` (int >= 1, default 8) the most filter and smoother
+#: channel's samples); ``noise_iterations`` (int >= 1, default 20) the most filter and smoother
 #: passes of that estimation; ``calibrations`` (a list; default none, the paper's nine) further sensor
 #: calibrations the filter estimates as random constants, by group (:data:`CALIBRATION_GROUPS`) or by
-#: state name (:data:`ebm.states.SENSOR_CALIBRATIONS`).
+#: state name (:data:`ebm.states.SENSOR_CALIBRATIONS`); ``compatibility`` (false by default; true, or an
+#: object of :class:`ebm.compatibility.CompatibilityConfig` fields: ``estimate``, ``per_maneuver``,
+#: ``values``, ``max_iterations``, ``window``) runs the data compatibility check over a run's maneuvers
+#: first and estimates them on its corrected logs (:mod:`ebm.compatibility`).
 FILTER_KEYS: tuple[str, ...] = (
     "initial_sigma", "process_noise", "measurement_sigma", "rk4_substeps", "trim_seconds", "use_attitude_reference",
     "health_window_seconds", "divergence_seconds", "divergence_share", "estimate_noise", "noise_iterations",
-    "calibrations",
+    "calibrations", "compatibility",
 )
+
+#: The keys of ``filter.compatibility`` as an object (the fields of ebm.compatibility.CompatibilityConfig a file sets)
+COMPATIBILITY_KEYS: tuple[str, ...] = ("estimate", "per_maneuver", "values", "max_iterations", "window")
 
 #: Groups of further sensor calibrations (``filter.calibrations``) and their states.
 CALIBRATION_GROUPS: Mapping[str, tuple[str, ...]] = FrozenMap({
@@ -155,6 +170,17 @@ class Vane:
     kind: str
     position: tuple[float, float, float]
     sigma: float
+
+
+@dataclass(frozen=True)
+class Engine:
+    """An engine: ``position`` [m] from the centre of mass, ``direction`` the unit vector of its thrust line
+    (body axes), ``thrust_channel`` the log channel of its thrust [N]."""
+
+    name: str
+    position: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    thrust_channel: str
 
 
 @dataclass(frozen=True)
@@ -224,6 +250,7 @@ class Aircraft:
     aero_reference: tuple[float, float, float] = (0.0, 0.0, 0.0)
     engine_angular_momentum: tuple[float, float, float] = (0.0, 0.0, 0.0)
     controls: tuple[str, ...] = ("de", "da", "dr")
+    engines: tuple[Engine, ...] = ()
     filter: Mapping[str, Any] = field(default_factory=lambda: FrozenMap({}))
     subspaces: SubspaceConfig = SubspaceConfig()
     notes: Mapping[str, str] = field(default_factory=lambda: FrozenMap({}))
@@ -486,12 +513,80 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
                 raise AircraftError(f"{source}: filter.calibrations: unknown calibration '{c}'{hint} (groups: "
                                     f"{', '.join(CALIBRATION_GROUPS)}; or state names such as ax_bias, p_scale)")
         out["calibrations"] = tuple(x for x in SENSOR_CALIBRATIONS if x in states)
+    if "compatibility" in d:
+        out["compatibility"] = _compatibility(source, d["compatibility"])
     if "noise_iterations" in d:
         n = d["noise_iterations"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise AircraftError(f"{source}: filter.noise_iterations = {json_like(n)}: must be an integer >= 1")
         out["noise_iterations"] = n
     return FrozenMap(out)
+
+
+def _engines(source: str, value: Any, controls: tuple[str, ...]) -> tuple[Engine, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise AircraftError(f"{source}: engines = {json_like(value)}: must be a list of engines "
+                            "({name, position, direction, thrust_channel})")
+    out = []
+    for k, e in enumerate(value):
+        path = f"engines[{k}]"
+        e = _keys(source, e, path, ("name", "position", "direction", "thrust_channel"), ("name", "position", "thrust_channel"))
+        name, channel = e["name"], e["thrust_channel"]
+        if not isinstance(name, str) or not name.strip():
+            raise AircraftError(f"{source}: {path}.name = {json_like(name)}: must be a non-empty string")
+        if not isinstance(channel, str) or not re.match(r"^[A-Za-z][A-Za-z0-9_]*$", channel):
+            raise AircraftError(f"{source}: {path}.thrust_channel = {json_like(channel)}: must be a log channel name")
+        if channel in controls or channel_quantity(channel, controls) is not None:
+            raise AircraftError(f"{source}: {path}.thrust_channel = {json_like(channel)}: a canonical channel or a "
+                                "control cannot be a thrust; name an extra channel of the logs (e.g. thrust_left)")
+        direction = np.array(_vector3(source, e.get("direction", [1.0, 0.0, 0.0]), f"{path}.direction"))
+        norm = float(np.linalg.norm(direction))
+        if norm == 0.0:
+            raise AircraftError(f"{source}: {path}.direction = {json_like(e['direction'])}: must not be zero")
+        out.append(Engine(name.strip(), _vector3(source, e["position"], f"{path}.position"),
+                          tuple(float(v) for v in direction / norm), channel))
+    names = [e.name for e in out]
+    if len(set(names)) != len(names):
+        raise AircraftError(f"{source}: engines: names repeat ({', '.join(names)})")
+    return tuple(out)
+
+
+def _compatibility(source: str, value: Any):
+    """``filter.compatibility``: False, or the :class:`ebm.compatibility.CompatibilityConfig` keyword
+    arguments (a FrozenMap; ``{}`` for true), checked by building the config."""
+    if value is False:
+        return False
+    if value is True:
+        value = {}
+    d = _keys(source, value, "filter.compatibility", COMPATIBILITY_KEYS)
+    kw = dict(d)
+    for k in ("estimate", "per_maneuver"):
+        if k in kw:
+            if not isinstance(kw[k], (list, tuple)):
+                raise AircraftError(f"{source}: filter.compatibility.{k} = {json_like(kw[k])}: must be a list of names")
+            kw[k] = tuple(kw[k])
+    if "window" in kw:
+        if not isinstance(kw["window"], (list, tuple)):
+            raise AircraftError(f"{source}: filter.compatibility.window = {json_like(kw['window'])}: must be [start, stop]")
+        kw["window"] = tuple(kw["window"])
+    from .compatibility import CompatibilityConfig, CompatibilityError  # imports this module
+
+    try:
+        CompatibilityConfig(**kw)
+    except CompatibilityError as e:
+        raise AircraftError(f"{source}: filter.compatibility: {e}") from None
+    return FrozenMap(kw)
+
+
+def compatibility_config(aircraft: Aircraft):
+    """The :class:`ebm.compatibility.CompatibilityConfig` the aircraft file's ``filter.compatibility`` asks for,
+    or None where it asks for none."""
+    kw = aircraft.filter.get("compatibility", False)
+    if kw is False:
+        return None
+    from .compatibility import CompatibilityConfig
+
+    return CompatibilityConfig(**dict(kw))
 
 
 def _calibration_states(filter_d) -> list[str]:
@@ -528,7 +623,7 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
         "",
         (
             "version", "name", "mass", "inertia", "wing_area", "span", "chord", "aero_reference",
-            "engine_angular_momentum", "controls", "sensors", "filter", "subspaces", "notes",
+            "engine_angular_momentum", "controls", "engines", "sensors", "filter", "subspaces", "notes",
         ),
         ("name", "mass", "inertia", "wing_area", "span", "chord", "sensors"),
     )
@@ -572,11 +667,83 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
         sensors=sensors,
         aero_reference=_vector3(source, d.get("aero_reference", [0.0, 0.0, 0.0]), "aero_reference"),
         engine_angular_momentum=_vector3(source, d.get("engine_angular_momentum", [0.0, 0.0, 0.0]), "engine_angular_momentum"),
+        engines=_engines(source, d.get("engines", []), tuple(controls)),
         controls=tuple(controls),
         subspaces=_subspaces(source, d.get("subspaces", {})),
         notes=FrozenMap(dict(notes)),
         filter=_filter(source, d.get("filter", {}), layout),
     )
+
+
+def _plain(v):
+    """A (nested) mapping as plain dicts and lists, for JSON."""
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+#: Log metadata that change an aircraft's mass properties for one maneuver (:func:`for_maneuver`), SI units.
+MASS_METADATA: tuple[str, ...] = ("mass", "Ixx", "Iyy", "Izz", "Ixz", "cg")
+
+
+def for_maneuver(aircraft: Aircraft, metadata: Mapping[str, str], source: str = "log") -> Aircraft:
+    """``aircraft`` with the mass properties a log's metadata give (:data:`MASS_METADATA`): ``mass`` [kg],
+    ``Ixx``, ``Iyy``, ``Izz``, ``Ixz`` [kg m^2] (about the log's centre of mass), and ``cg``, "x, y, z" [m], the
+    log's centre of mass relative to the aircraft file's (body axes), which moves every position the file
+    gives from its centre of mass (sensors, engines, the moment reference) by minus that offset.  Campaigns
+    span flights and fuel states: each maneuver is estimated with its own.  Without such metadata,
+    ``aircraft`` itself.
+
+    Raises
+    ------
+    AircraftError
+        A value that is not a number (or 3 numbers for ``cg``), or mass properties that are not physical;
+        the message names the log and the key.
+    """
+    given = {k: metadata[k] for k in MASS_METADATA if k in metadata}
+    if not given:
+        return aircraft
+    where = f"{source}: metadata"
+
+    def number(key):
+        try:
+            v = float(given[key])
+        except ValueError:
+            raise AircraftError(f"{where} {key} = {given[key]!r}: must be a number (SI units)") from None
+        if not math.isfinite(v):
+            raise AircraftError(f"{where} {key} = {given[key]!r}: must be finite")
+        return v
+
+    d = aircraft_to_dict(aircraft)
+    if "mass" in given:
+        d["mass"] = number("mass")
+    for k in ("Ixx", "Iyy", "Izz", "Ixz"):
+        if k in given:
+            d["inertia"][k] = number(k)
+    if "cg" in given:
+        parts = [p for p in re.split(r"[,\s]+", given["cg"].strip().strip("[]")) if p]
+        try:
+            offset = np.array([float(p) for p in parts])
+        except ValueError:
+            offset = np.array([])
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise AircraftError(f"{where} cg = {given['cg']!r}: must be three numbers 'x, y, z' [m], the centre of "
+                                "mass relative to the aircraft file's")
+
+        def moved(r):
+            return [float(v) for v in np.asarray(r, dtype=float) - offset]
+
+        sens = d["sensors"]
+        sens["accelerometer"]["position"] = moved(sens["accelerometer"]["position"])
+        sens["airspeed"]["position"] = moved(sens["airspeed"]["position"])
+        for v in sens["vanes"].values():
+            v["position"] = moved(v["position"])
+        for e in d.get("engines", []):
+            e["position"] = moved(e["position"])
+        d["aero_reference"] = moved(d["aero_reference"])
+    return aircraft_from_dict(d, source=f"{source} (metadata {', '.join(given)})")
 
 
 def aircraft_to_dict(ac: Aircraft) -> dict:
@@ -606,9 +773,11 @@ def aircraft_to_dict(ac: Aircraft) -> dict:
         "chord": ac.chord,
         "aero_reference": list(ac.aero_reference),
         "engine_angular_momentum": list(ac.engine_angular_momentum),
+        **({"engines": [{"name": e.name, "position": list(e.position), "direction": list(e.direction),
+                         "thrust_channel": e.thrust_channel} for e in ac.engines]} if ac.engines else {}),
         "controls": list(ac.controls),
         "sensors": sensors,
-        "filter": {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in ac.filter.items()},
+        "filter": {k: (_plain(v) if isinstance(v, Mapping) else v) for k, v in ac.filter.items()},
         "subspaces": {
             "alpha_edges_deg": list(ac.subspaces.alpha_edges_deg),
             "beta_edges_deg": list(ac.subspaces.beta_edges_deg),

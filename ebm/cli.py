@@ -127,7 +127,15 @@ The whole EBM method on a set of maneuver logs of one aircraft:
    sorted into the alpha/beta subspaces of the paper's Table 1 (the aircraft
    file's grid; negative sideslip folded onto |beta| with the lateral
    quantities mirrored) and each coefficient is fitted per subspace by
-   stepwise regression with partial F-tests (alpha and beta always in where they are excited);
+   stepwise regression (alpha and beta always in where they are excited);
+   --selection names the rule that admits a term: 'effective' (the default)
+   tests it at 5 % with standard errors corrected for the autocorrelated
+   residuals of each maneuver's samples, 'robust' likewise and robust to a
+   lack of fit that grows with a regressor, 'nominal' by the partial F
+   against --f-enter / --f-remove, 'pse' by Morelli's predicted squared
+   error, 'cv' by leave-one-maneuver-out prediction (see ebm.regression);
+   --maneuver-offsets gives each maneuver its own offset in every fit, for
+   maneuvers flown at trims, configurations or thrust the logs do not carry;
 3. validation: the identified model flies each maneuver's logged controls
    from its smoothed initial state (6-DOF), and the predicted measurements are
    compared with the recording (RMS, Theil U, R^2 per channel).
@@ -145,8 +153,9 @@ Writes the results folder
   OUT/smoothed/<maneuver>.csv     states, sigmas, alpha, beta, V, CX..Cn, CL, CD, p_hat..r_hat
   OUT/innovations/<maneuver>.csv  innovations and predicted sigmas per channel
   OUT/model.json                  the identified model (ebm evaluate reads it)
-  OUT/coefficients.json           per subspace: bounds, samples, terms, values, standard errors,
-                                  partial F, R^2, s^2, regressor means
+  OUT/coefficients.json           per subspace: bounds, samples, terms, values, standard errors
+                                  (se corrected for the residuals' autocorrelation, se_nominal
+                                  beside it), partial F, R^2, s^2, n_eff, regressor means
   OUT/validation.json             per maneuver and channel: RMS, Theil U, R^2
   OUT/coefficients.csv, OUT/validation.csv   the same two tables flat, one row per term / channel
   OUT/figures/*.png               the paper's figures 1-10 (and the diagnosis')
@@ -365,11 +374,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-diagnose", action="store_true",
                    help="skip the diagnosis of missing physics (run it later with 'ebm diagnose OUT')")
     rc = RegressionConfig()
-    r.add_argument("--f-enter", type=float, default=rc.f_enter, metavar="F",
-                   help=f"partial F a candidate term needs to enter a fit (default {rc.f_enter:g}; see ebm.regression "
-                        "for why above the textbook 4: autocorrelated samples)")
-    r.add_argument("--f-remove", type=float, default=rc.f_remove, metavar="F",
-                   help=f"partial F below which a selected term leaves (default {rc.f_remove:g}; must be below --f-enter)")
+    _selection_option(r)
+    r.add_argument("--f-enter", type=float, default=None, metavar="F",
+                   help=f"the 'nominal' rule's partial F a candidate term needs to enter a fit (default {rc.f_enter:g}); "
+                        "given without --selection, it selects that rule")
+    r.add_argument("--f-remove", type=float, default=None, metavar="F",
+                   help=f"the 'nominal' rule's partial F below which a selected term leaves (default {rc.f_remove:g}; "
+                        "must be below --f-enter); given without --selection, it selects that rule")
     r.add_argument("--max-lack-of-fit", type=float, default=rc.max_lack_of_fit, metavar="RATIO",
                    help=f"residual s / estimation sigma above which a fit is flagged as lacking fit (default "
                         f"{rc.max_lack_of_fit:g})")
@@ -391,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="a Dask distributed scheduler (tcp://host:8786): estimate on its cluster instead")
     b.add_argument("--holdout", nargs="+", default=[], metavar="NAME", help="maneuvers to validate on but not model")
     b.add_argument("--figures", action="store_true", help="also draw the figures (slow for thousands of maneuvers)")
+    _selection_option(b)
     b.add_argument("--force", action="store_true", help="replace the results of an earlier run in DIR")
     b.add_argument("--quiet", action="store_true", help="print only errors and the failure summary")
     b.set_defaults(func=_batch)
@@ -493,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _diagnose(args) -> int:
     from .hypotheses import LIBRARY
-    from .io import read_inputs
+    from .io import aircraft_files_for, read_inputs
     from .pipeline import run
 
     root = Path(args.results)
@@ -504,11 +516,12 @@ def _diagnose(args) -> int:
         raise _UsageError(f"--hypotheses {', '.join(unknown)}: unknown (library: {', '.join(LIBRARY)})")
     _prepare_out(root, ("diagnosis.json", "augmented"), args.force)
     aircraft, logs, holdout, reg = read_inputs(root)
+    own, _ = aircraft_files_for(logs, root / "inputs" / "aircraft.json")
     config = RegressionConfig(**reg)
     say = (lambda *a: None) if args.quiet else print
     say(f"re-running {len(logs)} maneuvers of {aircraft.name} from {root / 'inputs'}")
     with Progress(quiet=args.quiet) as progress:
-        result = run(logs, aircraft, holdout, config=config, progress=progress)
+        result = run(logs, aircraft, holdout, config=config, progress=progress, aircraft_for=own)
         _diagnose_and_report(result, root, not args.no_figures, say, config, args.hypotheses, progress)
     say(f"report: {write_report(root, result)}")
     return 0
@@ -656,8 +669,9 @@ def _prepare_out(out: Path, results, force: bool) -> None:
 
 
 def _estimate(args) -> int:
+    from .aircraft import for_maneuver
     from .estimation import EstimationError, estimate, tuning_for
-    from .io import resolve_aircraft, write_innovations, write_smoothed
+    from .io import aircraft_files_for, resolve_aircraft, write_innovations, write_smoothed
 
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
@@ -668,13 +682,14 @@ def _estimate(args) -> int:
     for _, why in unreadable:
         print(f"ebm estimate: {why}", file=sys.stderr)
     failed = len(unreadable)
-    tuning = tuning_for(aircraft)
+    own, _ = aircraft_files_for(logs, args.aircraft)
     progress = Progress(quiet=args.quiet)
     for k, m in enumerate(logs):
         progress("estimate", m.name, k, len(logs))
         try:
             t0 = time.perf_counter()
-            sh = estimate(m, aircraft, tuning)
+            ac = for_maneuver(own.get(m.name, aircraft), m.metadata, m.source or m.name)
+            sh = estimate(m, ac, tuning_for(ac))
         except EstimationError as err:
             print(f"ebm estimate: {m.source}: {err}", file=sys.stderr)
             failed += 1
@@ -692,15 +707,42 @@ def _estimate(args) -> int:
             say(f"  channels without any value, not used: {', '.join(sh.dropped_channels)}")
         say("  innovation RMS / predicted sigma: "
             + "  ".join(f"{c.channel} {c.rms_ratio:.2f}" for c in sh.health.channels))
-        cal = "  ".join(
-            f"{k} {v * (180 / np.pi) if not k.endswith('_scale') else v:+.3g}"
-            f"+-{s_ * (180 / np.pi) if not k.endswith('_scale') else s_:.2g}"
-            for k, (v, s_) in sh.calibration.items()
-        )
-        say(f"  calibrations (biases in deg or deg/s, scale factors as fractions): {cal}")
+        say("  calibrations (value +- standard error; '?': not separable, the data hardly narrowed its prior): "
+            + "  ".join(_calibration_text(c) for c in sh.calibrations()))
+        if sh.noise is not None:
+            n = sh.noise
+            say(f"  noise estimated from the log ({n.message}): "
+                + "  ".join(f"{c} {_in_display_unit(c, s_)}" for c, s_, e in zip(n.channels, n.sigma, n.estimated) if e))
     progress.close()
     say(f"\n{len(paths) - failed} of {len(paths)} maneuvers smoothed; results in {out}")
     return 1 if failed else 0
+
+
+#: SI units shown in others on the terminal: (factor, unit)
+_DISPLAY_UNITS = {"rad": (180 / math.pi, "deg"), "rad/s": (180 / math.pi, "deg/s"), "rad/s^2": (180 / math.pi, "deg/s^2"),
+                  "-": (100.0, "%")}
+
+
+def _display(value: float, unit: str) -> tuple[float, str]:
+    factor, shown = _DISPLAY_UNITS.get(unit, (1.0, unit))
+    return value * factor, shown
+
+
+def _in_display_unit(channel: str, sigma: float) -> str:
+    """A channel's noise sigma in the unit a user reads it in (deg, deg/s, ... for angles)."""
+    from .maneuver import channel_quantity
+    from .units import SI_UNIT
+
+    q = channel_quantity(channel)
+    v, unit = _display(sigma, SI_UNIT[q] if q else "")
+    return f"{v:.3g} {unit}".rstrip()
+
+
+def _calibration_text(c) -> str:
+    """One calibration for the terminal: value +- standard error in display units, '?' when not separable."""
+    v, unit = _display(c.value, c.unit)
+    s_, _ = _display(c.sigma, c.unit)
+    return f"{c.name} {v:+.3g}+-{s_:.2g} {unit}" + ("" if c.separable else "?")
 
 
 def _simulate(args) -> int:
@@ -769,18 +811,23 @@ def _read_logs(paths, aircraft):
 
 def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
                     config: RegressionConfig = RegressionConfig(), inputs=None, progress=None,
-                    mapper=None, report_failed: bool = True) -> tuple[object, int]:
-    from .io import write_inputs, write_run
+                    mapper=None, report_failed: bool = True, aircraft_path=None) -> tuple[object, int]:
+    from .io import aircraft_files_for, write_inputs, write_run
     from .pipeline import run
 
     t0 = time.perf_counter()
-    result = run(logs, aircraft, holdout, config=config, progress=progress, mapper=mapper)
+    own, where = aircraft_files_for(logs, aircraft_path)
+    for name, (value, path) in where.items():
+        say(f"  {name}: its own aircraft file {path} (metadata aircraft_file: {value})")
+    result = run(logs, aircraft, holdout, config=config, progress=progress, mapper=mapper, aircraft_for=own)
     if progress is not None:
         progress.close()
     say(f"  {'write':12s} {out}")
     write_run(out, result, figures=figures)
-    write_inputs(out, aircraft, logs if inputs is None else inputs, holdout, config)
+    write_inputs(out, aircraft, logs if inputs is None else inputs, holdout, config,
+                 log_aircraft={value: own[name] for name, (value, _) in where.items()})
     say(f"done in {time.perf_counter() - t0:.0f} s\n")
+    _maneuver_summary(result, say)
     say(result.counts.format("Samples per subspace used for modeling (Table 1 layout)"))
     n_fit = sum(f.status == "fitted" for f in result.model.fits.values())
     n_lack = sum(f.status == "fitted" and not f.adequate for f in result.model.fits.values())
@@ -810,14 +857,77 @@ def _run_and_report(logs, aircraft, out: Path, holdout, figures: bool, say,
     return result, len(result.failed) + bool(unfitted)
 
 
+def _maneuver_summary(result, say) -> None:
+    """What became of each maneuver: modeled, held out, kept with windows outside the filter's bounds, left out
+    (with the reason); and the noise the filter estimated from the logs, where it did."""
+    failed = dict(result.failed)
+    warned = dict(result.warnings)
+    smoothed = {sh.name: sh for sh in result.smoothed}
+    say("maneuvers:")
+    for name in [sh.name for sh in result.smoothed] + [n for n in failed if n not in smoothed]:
+        if name in failed:
+            say(f"  {name:24s} left out: {failed[name]}")
+            continue
+        status = "held out (validated only)" if name in result.holdout else "modeled"
+        if name in warned:
+            status += f"; kept, but {warned[name].split('; innovations')[0].replace('healthy but ', '')}"
+        say(f"  {name:24s} {status}")
+    for check in result.compatibility:
+        res = check.result
+        if res is None:
+            say(f"data compatibility check of {check.aircraft}: not made ("
+                + "; ".join(f"{n}: {r}" for n, r in check.excluded) + ")")
+            continue
+        applied = [p for p in res.parameters.values() if p.estimated and p.separable and p.value != 0.0
+                   and not p.quantity.endswith("0")]
+        withheld = [p.name for p in res.parameters.values() if p.estimated and not p.separable
+                    and not p.quantity.endswith("0")]
+        say(f"data compatibility check of {check.aircraft} over {len(res.maneuvers)} maneuvers ({res.status.value}, "
+            f"compatibility.json); applied to the logs: "
+            + ", ".join(f"{p.name} {_display(p.value, p.unit)[0]:+.3g}+-{_display(p.standard_error, p.unit)[0]:.2g} "
+                        f"{_display(p.value, p.unit)[1]}" for p in applied)
+            + (f"; not separable, not applied: {', '.join(withheld)}" if withheld else ""))
+        for n, r in check.excluded:
+            say(f"  {n}: left out of the check ({r}); estimated as recorded")
+    noisy = [sh for sh in result.smoothed if sh.noise is not None]
+    if noisy:
+        say(f"noise estimated from the logs in {len(noisy)} maneuvers (noise.json); e.g. {noisy[0].name}: "
+            + "  ".join(f"{c} {_in_display_unit(c, s_)}" for c, s_, e in
+                        zip(noisy[0].noise.channels, noisy[0].noise.sigma, noisy[0].noise.estimated) if e))
+    say("")
+
+
 #: what ``ebm run`` and ``ebm batch`` write into their results folder (refused there without --force)
 _RUN_RESULTS = ("smoothed", "innovations", "model.json", "coefficients.json", "validation.json", "coefficients.csv",
-                "validation.csv", "figures", "inputs", "run.json", "diagnosis.json", "augmented", "report.html")
+                "validation.csv", "noise.json", "compatibility.json", "figures", "inputs", "run.json", "diagnosis.json",
+                "augmented", "report.html")
+
+
+def _selection_option(parser) -> None:
+    """``--selection``: the structure-selection rule of the regression (ebm.regression.SELECTIONS)."""
+    from .regression import SELECTIONS
+
+    parser.add_argument("--selection", choices=tuple(SELECTIONS), default=None,
+                        help=f"the rule that admits a term into a subspace's fit (default {RegressionConfig().selection}): "
+                             + "; ".join(f"{k}: {v}" for k, v in SELECTIONS.items()))
+    parser.add_argument("--maneuver-offsets", action="store_true",
+                        help="give every maneuver of a subspace an offset of its own in each fit, so that the "
+                             "derivatives come from the variation within each maneuver: for maneuvers flown at "
+                             "different trims, configurations or thrust that no log channel describes (default: "
+                             "one pooled fit, as the paper)")
 
 
 def _run(args) -> int:
     from .io import resolve_aircraft
 
+    thresholds = [flag for flag, v in (("--f-enter", args.f_enter), ("--f-remove", args.f_remove)) if v is not None]
+    selection = args.selection or ("nominal" if thresholds else RegressionConfig().selection)
+    if thresholds and selection != "nominal":
+        raise _UsageError(f"{' and '.join(thresholds)}: thresholds of --selection nominal; --selection {selection} "
+                          "does not use them")
+    rc = RegressionConfig()
+    args.f_enter = rc.f_enter if args.f_enter is None else args.f_enter
+    args.f_remove = rc.f_remove if args.f_remove is None else args.f_remove
     if not 0 < args.f_remove < args.f_enter:
         raise _UsageError(f"--f-remove {args.f_remove:g} --f-enter {args.f_enter:g}: need 0 < f-remove < f-enter "
                           "(else the stepwise search can cycle)")
@@ -830,7 +940,8 @@ def _run(args) -> int:
     if not args.min_excitation >= 0:
         raise _UsageError(f"--min-excitation {args.min_excitation:g}: must be 0 or more")
     config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit,
-                              min_excitation=args.min_excitation)
+                              min_excitation=args.min_excitation, selection=selection,
+                              maneuver_offsets=args.maneuver_offsets)
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
@@ -843,7 +954,7 @@ def _run(args) -> int:
     with Progress(quiet=args.quiet) as progress:
         result, n_failed = _run_and_report(logs, aircraft, out, args.holdout, not args.no_figures, say, config,
                                            inputs=[p for p in paths if p.stem not in {n for n, _ in failed}],
-                                           progress=progress)
+                                           progress=progress, aircraft_path=args.aircraft)
         if not args.no_diagnose:
             _diagnose_and_report(result, out, not args.no_figures, say, config, progress=progress)
     say(f"report: {write_report(out, result, diagnosed=not args.no_diagnose)}")
@@ -874,8 +985,10 @@ def _batch(args) -> int:
     try:
         with mapper as m, Progress(quiet=args.quiet) as progress:
             result, _ = _run_and_report(logs, aircraft, out, args.holdout, args.figures, say,
+                                        RegressionConfig(selection=args.selection or RegressionConfig().selection,
+                                                         maneuver_offsets=args.maneuver_offsets),
                                         inputs=[p for p in paths if p.stem not in {n for n, _ in unread}],
-                                        progress=progress, mapper=m, report_failed=False)
+                                        progress=progress, mapper=m, report_failed=False, aircraft_path=args.aircraft)
     except OSError as e:  # distributed: the scheduler cannot be reached
         raise _UsageError(f"--scheduler {args.scheduler}: {e}") from None
     except RunError as e:

@@ -16,6 +16,11 @@ of (u, v, w) and air density rho computed from the smoothed estimates of h."
 * ``CL``, ``CD``, ``CC`` (lift, drag, side force) through the body-to-wind
   transformation ``(-CD, CC, -CL) = C_wb (CX, CY, CZ)``.
 * the controls, as logged.
+
+Engines (an extension of the paper, for powered aircraft): where the aircraft file lists engines,
+their thrust (the log channels they name, :func:`engine_thrust`) is taken out of the smoothed forces
+and moments before the coefficients are formed (:func:`ebm.dynamics.engine_loads`), so that the
+coefficients are the airframe's alone.
 """
 from __future__ import annotations
 
@@ -25,10 +30,11 @@ import numpy as np
 
 from .aircraft import Aircraft
 from .atmosphere import density
-from .dynamics import DynamicsParams, coefficients_from_specific, f, specific_moments_from_rates
+from .dynamics import DynamicsParams, coefficients_from_specific, engine_loads, f, specific_moments_from_rates
 from .frozen import FrozenMap
 
-__all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "wind_to_body", "COEFFICIENTS", "LATERAL_ODD"]
+__all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "wind_to_body", "engine_thrust", "engine_load_history",
+           "COEFFICIENTS", "LATERAL_ODD"]
 
 #: The six body-axis coefficients.
 COEFFICIENTS: tuple[str, ...] = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
@@ -60,6 +66,49 @@ def wind_to_body(CL, CD, CC, alpha, beta):
     CY = -CD * sb + CC * cb
     CZ = -CD * sa * cb - CC * sa * sb - CL * ca
     return CX, CY, CZ
+
+
+class ThrustError(ValueError):
+    """A log that lacks, or gives in no force unit, the thrust of an engine its aircraft file lists."""
+
+
+def engine_thrust(maneuver, aircraft: Aircraft) -> np.ndarray | None:
+    """The thrust of each of ``aircraft``'s engines over ``maneuver``, shape (N, n_engines) [N], from the log
+    channels the engines name (a force unit, or none: newtons); None for an aircraft without engines.
+
+    Raises
+    ------
+    ThrustError
+        A channel missing, in a unit that is not a force, or with missing samples.
+    """
+    from .units import UnitError, to_si
+
+    if not aircraft.engines:
+        return None
+    cols = []
+    for e in aircraft.engines:
+        ch = e.thrust_channel
+        if ch not in maneuver.channels:
+            raise ThrustError(f"{maneuver.name}: no channel '{ch}', the thrust of engine '{e.name}' of "
+                              f"'{aircraft.name}' (the aircraft file's engines[].thrust_channel)")
+        unit = maneuver.units.get(ch, "") or "N"
+        try:
+            values = to_si(maneuver[ch], unit, "force")
+        except UnitError as err:
+            raise ThrustError(f"{maneuver.name}: thrust channel '{ch}' of engine '{e.name}': {err}") from None
+        if not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise ThrustError(f"{maneuver.name}: thrust channel '{ch}' of engine '{e.name}' has no value at "
+                              f"t = {maneuver.t[bad]:.3f} s (sample {bad + 1}); thrust is needed at every sample")
+        cols.append(values)
+    return np.stack(cols, axis=-1)
+
+
+def engine_load_history(maneuver, aircraft: Aircraft) -> np.ndarray | None:
+    """The engines' force [N] and moment about the centre of mass [N m] over ``maneuver``, shape (N, 6)
+    (:func:`ebm.dynamics.engine_loads` of :func:`engine_thrust`); None without engines."""
+    T = engine_thrust(maneuver, aircraft)
+    return None if T is None else engine_loads(aircraft, T)
 
 
 @dataclass(frozen=True)
@@ -113,7 +162,8 @@ def coefficient_history(sh, aircraft: Aircraft, mass_properties: Aircraft | None
         fm = np.concatenate([fm[:, :3], specific_moments_from_rates(
             omega, omega_dot, DynamicsParams.from_aircraft(mass_properties, S))], axis=1)
         aircraft = mass_properties
-    C = coefficients_from_specific(fm, qbar, aircraft)
+    loads = engine_load_history(sh.maneuver, aircraft)
+    C = coefficients_from_specific(fm, qbar, aircraft, loads)
     # standard deviations: through the linear map fm -> C at fixed qbar (independent states assumed)
     sig_fm = sh.sigma[:, S.FM]
     J = np.stack([coefficients_from_specific(np.eye(6)[k] * np.ones((x.shape[0], 1)), qbar, aircraft) for k in range(6)], -1)

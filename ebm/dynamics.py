@@ -46,6 +46,7 @@ __all__ = [
     "specific_moments_from_rates",
     "specific_forces_moments",
     "coefficients_from_specific",
+    "engine_loads",
 ]
 
 
@@ -411,7 +412,22 @@ def _moment_arms(aircraft: Aircraft):
     )
 
 
-def specific_forces_moments(coefficients, qbar, aircraft: Aircraft) -> np.ndarray:
+def engine_loads(aircraft: Aircraft, thrust) -> np.ndarray:
+    """The force [N] and the moment about the centre of mass [N m] of ``aircraft``'s engines, body axes,
+    shape ``(..., 6)``, from their thrust ``(..., n_engines)`` [N] (in the order of ``aircraft.engines``):
+    ``F = sum T_e d_e`` and ``M = sum r_e x T_e d_e`` with each engine's thrust line d_e at r_e."""
+    T = np.asarray(thrust, dtype=float)
+    n = len(aircraft.engines)
+    if T.shape[-1:] != (n,):
+        raise ValueError(f"thrust must have shape (..., {n}) for the {n} engines of '{aircraft.name}', got {T.shape}")
+    d = np.array([e.direction for e in aircraft.engines], dtype=float).reshape(n, 3)
+    r = np.array([e.position for e in aircraft.engines], dtype=float).reshape(n, 3)
+    force = T @ d
+    moment = T @ np.cross(r, d)
+    return np.concatenate([force, moment], axis=-1)
+
+
+def specific_forces_moments(coefficients, qbar, aircraft: Aircraft, loads=None) -> np.ndarray:
     """Specific forces X, Y, Z [m/s^2] and specific moments L, M, N [rad/s^2] of Eq. (2).
 
     Parameters
@@ -420,13 +436,16 @@ def specific_forces_moments(coefficients, qbar, aircraft: Aircraft) -> np.ndarra
         Body-axis ``CX CY CZ Cl Cm Cn``; moments about ``aircraft.aero_reference``.
     qbar : ndarray, shape (...)  [Pa]
         Dynamic pressure ``rho V^2 / 2``.
+    loads : ndarray, shape (..., 6), optional
+        Forces [N] and moments about the centre of mass [N m] that are not aerodynamic (the engines'
+        thrust: :func:`engine_loads`), added to the aerodynamic ones.
 
     Returns
     -------
     ndarray, shape (..., 6)
-        ``X = qbar S CX / m`` (likewise Y, Z); ``L = Izz/Gamma * L_cg``,
+        ``X = (qbar S CX + F_x) / m`` (likewise Y, Z); ``L = Izz/Gamma * L_cg``,
         ``M = M_cg / Iyy``, ``N = Ixx/Gamma * N_cg`` with the moments about the
-        centre of mass ``M_cg = qbar S (b Cl, c Cm, b Cn) + r_ref x F``.
+        centre of mass ``M_cg = qbar S (b Cl, c Cm, b Cn) + r_ref x F_aero + M_loads``.
     """
     C = np.asarray(coefficients, dtype=float)
     if C.shape[-1:] != (6,):
@@ -435,16 +454,24 @@ def specific_forces_moments(coefficients, qbar, aircraft: Aircraft) -> np.ndarra
     force = qS * C[..., :3]  # [N]
     lengths, scale = _moment_arms(aircraft)
     moment_cg = qS * lengths * C[..., 3:] + np.cross(np.asarray(aircraft.aero_reference), force)
+    if loads is not None:
+        loads = np.asarray(loads, dtype=float)
+        force, moment_cg = force + loads[..., :3], moment_cg + loads[..., 3:]
     return np.concatenate([force / aircraft.mass, moment_cg * scale], axis=-1)
 
 
-def coefficients_from_specific(fm, qbar, aircraft: Aircraft) -> np.ndarray:
-    """Inverse of :func:`specific_forces_moments`: ``CX..Cn`` from X..N, shape ``(..., 6)``."""
+def coefficients_from_specific(fm, qbar, aircraft: Aircraft, loads=None) -> np.ndarray:
+    """Inverse of :func:`specific_forces_moments`: ``CX..Cn`` from X..N, shape ``(..., 6)``; the non-aerodynamic
+    ``loads`` (..., 6) [N, N m about the centre of mass] taken out first."""
     fm = np.asarray(fm, dtype=float)
     if fm.shape[-1:] != (6,):
         raise ValueError(f"specific forces and moments must have shape (..., 6), got {fm.shape}")
     qS = np.asarray(qbar, dtype=float)[..., None] * aircraft.wing_area
     force = fm[..., :3] * aircraft.mass
     lengths, scale = _moment_arms(aircraft)
-    moment_ref = fm[..., 3:] / scale - np.cross(np.asarray(aircraft.aero_reference), force)
+    moment_cg = fm[..., 3:] / scale
+    if loads is not None:
+        loads = np.asarray(loads, dtype=float)
+        force, moment_cg = force - loads[..., :3], moment_cg - loads[..., 3:]
+    moment_ref = moment_cg - np.cross(np.asarray(aircraft.aero_reference), force)
     return np.concatenate([force / qS, moment_ref / (qS * lengths)], axis=-1)

@@ -68,7 +68,7 @@ from .ekf import EKFModel, FilterError, FilterResult, ekf
 from .frames import quat_from_euler
 from .health import Health, HealthConfig, assess
 from .maneuver import DEFAULT_TRIM_SECONDS, Maneuver
-from .noise import NoiseConfig, NoiseEstimate, estimate_noise, white_noise_sigma
+from .noise import NoiseConfig, NoiseEstimate, estimate_noise, process_indices, white_noise_sigma
 from .smoother import SmootherResult, mbf_smoother
 from .states import GM_QUANTITIES, StateLayout, sensor_calibration, state_unit
 
@@ -446,10 +446,12 @@ def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | 
 
 
 def filter_and_smooth(problem: EstimationProblem, reference: bool = False,
-                      adjoints: bool = False) -> tuple[FilterResult, SmootherResult]:
+                      adjoints: bool = False, supported: bool = False) -> tuple[FilterResult, SmootherResult]:
     """Filter and smooth ``problem``: compiled (:mod:`ebm.fastfilter`) where it supports the model and
     ``reference`` is false, else :func:`~ebm.ekf.ekf` and :func:`~ebm.smoother.mbf_smoother` (with the
-    adjoint variables kept when ``adjoints``, for :func:`ebm.noise.statistics`).
+    adjoint variables kept when ``adjoints``, for :func:`ebm.noise.statistics`).  ``supported`` says the
+    compiled filter was found to support this problem's model already (its noise alone changed since), so
+    that the check is not made again.
 
     Raises
     ------
@@ -459,7 +461,7 @@ def filter_and_smooth(problem: EstimationProblem, reference: bool = False,
     if not reference:
         from . import fastfilter  # imported (numba with it) when first needed, not with this module
 
-        if fastfilter.unsupported_reason(problem) is None:
+        if supported or fastfilter.unsupported_reason(problem) is None:
             return fastfilter.filter_and_smooth(problem, check=False)
     fr = ekf(problem.model, problem.t, problem.z, problem.x0, problem.P0)
     return fr, mbf_smoother(fr, problem.model.normalize, adjoints=adjoints)
@@ -489,9 +491,11 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
             f"{maneuver.name}: {after_trim} samples after the {maneuver.t[trim][-1] - maneuver.t[0] + dt:g} s trim segment; "
             f"at least {window} ({tuning.health.window_seconds:g} s) are needed to estimate and judge the filter"
         )
-    start, estimated, blocks = noise_plan(maneuver, aircraft, tuning)
+    start, estimated = noise_plan(maneuver, aircraft, tuning)
     problem = estimation_problem(maneuver, aircraft, replace(tuning, measurement_sigma={**start, **tuning.measurement_sigma}))
     layout, channels = problem.layout, problem.channels
+    # the process densities are estimated with the measurement noise, but those the tuning gives
+    blocks = np.array([bool(estimated) and layout.names[i] not in tuning.process_noise for i in process_indices(problem)])
     noise = None
     try:
         if estimated or blocks.any():
@@ -515,11 +519,12 @@ def estimate(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = Non
     )
 
 
-def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[dict[str, float], tuple[str, ...], np.ndarray]:
+def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[dict[str, float], tuple[str, ...]]:
     """What :func:`estimate` does about the noise of ``maneuver`` (:mod:`ebm.noise`): the starting sigma of
     every channel whose sensor's sigma is "auto" (the white-noise level of its samples, or the default
-    where they show none), the channels whose sigma is estimated, and which of the six Gauss-Markov
-    densities are (X..N; those the tuning's ``process_noise`` names are kept).
+    where they show none) and the channels whose sigma is estimated; with them the process densities of
+    the Gauss-Markov forces and moments and of any random-walk calibration are (but those the tuning's
+    ``process_noise`` names).
 
     A channel the tuning's ``measurement_sigma`` or the file's ``filter.measurement_sigma`` gives is not
     "auto".  ``estimate_noise`` "auto" estimates the auto channels and, when there are any, the
@@ -545,9 +550,7 @@ def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[
         estimated = tuple(auto)
     else:
         estimated = ()
-    gm = [f"{qty}_ddot" for qty in GM_QUANTITIES]
-    blocks = np.array([bool(estimated) and name not in tuning.process_noise for name in gm])
-    return start, estimated, blocks
+    return start, estimated
 
 
 def noise_tuning(tuning: Tuning, sh: SmoothedHistory) -> Tuning:
@@ -555,6 +558,6 @@ def noise_tuning(tuning: Tuning, sh: SmoothedHistory) -> Tuning:
     (an augmented model, another inertia) on the same noise."""
     process = dict(tuning.process_noise)
     if sh.noise is not None:
-        process.update(zip(sh.noise.gm_states, sh.noise.q.tolist()))
+        process.update(zip(sh.noise.process_states, sh.noise.q.tolist()))
     return replace(tuning, measurement_sigma={**tuning.measurement_sigma, **sh.measurement_sigma},
                    process_noise=process, estimate_noise=False)

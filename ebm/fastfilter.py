@@ -68,9 +68,9 @@ filtered and smoothed states and variances (diagonals only), the innovations, th
 over all channels, log det D over the used channels (for the innovation likelihood of
 :func:`ebm.hypotheses.filter_nll`), the NIS, the used mask, and the noise statistics of
 :mod:`ebm.noise` (the smoothed measurement variance per channel, a process-noise statistic per
-Gauss-Markov block): 202 doubles and 14 booleans, 1,630 bytes per sample more, 17,566 bytes in
-all.  A 1-hour 50 Hz log (180,000 samples) thus holds about 3.2 GB while it runs and keeps
-0.29 GB; the time per sample does not depend on the length.
+Gauss-Markov block and per state): 240 doubles and 14 booleans, 1,934 bytes per sample more,
+17,870 bytes in all.  A 1-hour 50 Hz log (180,000 samples) thus holds about 3.2 GB while it runs
+and keeps 0.35 GB; the time per sample does not depend on the length.
 
 Supported: the layout of :mod:`ebm.states` without ``extra`` states, any number of vanes, the
 channels of :mod:`ebm.measurements` (the attitude reference with its wrapped phi and psi
@@ -1171,12 +1171,12 @@ def _run(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     """Filter (Eqs. 19-26) and smooth (Eqs. 27-36).  Returns ``(status, k, results)``: status 0 ok,
     1 initial state not finite, 2 not finite after the propagation to sample k, 3 D not positive
     definite at k, 4 not finite after the update at k; results ``(xf, vf, innov, dvar, used, nis,
-    logdet, xs, vs, hph, gms)`` (the last two: :func:`_backward`'s noise statistics).  ``store`` (N * :func:`_stored_doubles`) holds the backward pass's arrays."""
+    logdet, xs, vs, hph, gms, walk)`` (the last three: :func:`_backward`'s noise statistics).  ``store`` (N * :func:`_stored_doubles`) holds the backward pass's arrays."""
     status, k, result, stored = _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store)
     if status == 0:
-        xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms = result
+        xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms, walk = result
         Ppost, PhK, PhS, KT, Hc, Dinv, cvec = stored
-        _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms)
+        _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms, walk)
     return status, k, result
 
 
@@ -1199,9 +1199,10 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
     vs = np.empty((N, n))
     hph = np.full((N, m), np.nan)
     gms = np.full((N, _NGM), np.nan)
+    walk = np.full((N, n), np.nan)
     # for the backward pass only (module docstring)
     Ppost, PhK, PhS, KT, Hc, Dinv, cvec = _stored_views(store, N, n, m, W)
-    result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms)
+    result = (xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms, walk)
     stored = (Ppost, PhK, PhS, KT, Hc, Dinv, cvec)
     update_out = (innov, dvar, used, nis, logdet, KT, Hc, Dinv, cvec)
     if not (_finite_vector(x0) and _finite_matrix(P0)):
@@ -1252,14 +1253,15 @@ def _forward(t, z, x0, P0, q, rdiag, wrapped, substeps, dt_nominal, km, store):
 
 
 @_jit
-def _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms):
+def _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph, gms, walk):
     """The modified Bryson-Frazier smoother (Eqs. 27-36) over the forward pass's stored arrays:
     smoothed states ``xs`` and variances ``vs`` (N, n), and the noise statistics of :mod:`ebm.noise`:
     ``hph`` (N, m) the smoothed measurement variance ``h_i^T P_k h_i`` of each used channel (H at the
     prior, as the update used it; NaN where unused), ``gms`` (N, 6) per Gauss-Markov block b and
     interval k-1 -> k the process-noise statistic ``lambda_b^T M lambda_b - tr(M Lambda_bb)`` at
     ``lambda_k(-)``, ``Lambda_k(-)``, with M the triple integrator's noise shape over the interval
-    (:func:`ebm.noise.gm_noise_shape`; NaN at k = 0)."""
+    (:func:`ebm.noise.gm_noise_shape`; NaN at k = 0), and ``walk`` (N, n) per state i the statistic of
+    white noise driving it directly, ``h (lambda_i^2 - Lambda_ii)`` over the interval h (NaN at k = 0)."""
     N, n = xf.shape
     m = used.shape[1]
     W = km.hcol.shape[1]
@@ -1373,6 +1375,8 @@ def _backward(t, xf, used, Ppost, PhK, PhS, KT, Hc, Dinv, cvec, km, xs, vs, hph,
                 tr = (M00 * Lam[o, o] + M11 * Lam[o + 1, o + 1] + M22 * Lam[o + 2, o + 2]
                       + 2.0 * (M01 * Lam[o, o + 1] + M02 * Lam[o, o + 2] + M12 * Lam[o + 1, o + 2]))
                 gms[k, b] = quad - tr
+            for i in range(n):
+                walk[k, i] = h * (lam[i] * lam[i] - Lam[i, i])
             # Eqs. (31)-(32), exact over the interval: lambda <- Phi^T lambda, Lambda <- Phi^T Lambda Phi
             PK, SG = PhK[k], PhS[k]
             for j in range(_G1):
@@ -1568,8 +1572,8 @@ def stored_bytes_per_sample(n: int = _S.n, m: int = 14) -> int:
     """Bytes the kernel stores per sample for ``n`` states and ``m`` channels: the backward pass's
     arrays and the results (module docstring)."""
     # x and variance filtered and smoothed, innovation, D diag, smoothed measurement variance, nis, log det,
-    # the Gauss-Markov blocks' noise statistic
-    kept = 4 * n + 3 * m + 2 + _NGM
+    # the Gauss-Markov blocks' and the states' noise statistics
+    kept = 5 * n + 3 * m + 2 + _NGM
     return 8 * (_stored_doubles(n, m) + kept) + m  # the used mask one byte per channel
 
 
@@ -1620,7 +1624,8 @@ def filter_and_smooth(problem, check: bool = True) -> tuple[FilterResult, Smooth
     del store
     if status:
         raise FilterError(_MESSAGES[status].format(t=t[k]))
-    xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms = out
+    xf, vf, innov, dvar, used, nis, logdet, xs, vs, hph, gms, walk = out
     fr = FilterResult(t=t, x_post=xf, variance_post=vf, innovation=innov, innovation_variance=dvar,
                       log_det_D=logdet, used=used, nis=nis, method="compiled")
-    return fr, SmootherResult(t=t, x=xs, variance=vs, measurement_variance=hph, gm_statistic=gms)
+    return fr, SmootherResult(t=t, x=xs, variance=vs, measurement_variance=hph, gm_statistic=gms,
+                              walk_statistic=walk)

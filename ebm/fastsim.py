@@ -258,7 +258,7 @@ def _inside(xk, ix):
 
 
 @njit(cache=True)
-def _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref, m_arrays):
+def _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref, m_arrays):
     """x_base with the kinematic states xk and X..N from the model (fly_model's full_state)."""
     a_c, b_c, fold, odd, fitted, intercept, first, count, value, nf, var, mean, lo, hi, ortho, near_i, near_j, \
         n_near = m_arrays
@@ -287,6 +287,13 @@ def _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arm
     mx = qS * arms[0] * C[3] + (ry * fz - rz * fy)
     my = qS * arms[1] * C[4] + (rz * fx - rx * fz)
     mz = qS * arms[2] * C[5] + (rx * fy - ry * fx)
+    if loads.shape[0] == 6:  # the engines' force and moment about the centre of mass, linear between samples
+        fx += np.interp(tk, tc, loads[0])
+        fy += np.interp(tk, tc, loads[1])
+        fz += np.interp(tk, tc, loads[2])
+        mx += np.interp(tk, tc, loads[3])
+        my += np.interp(tk, tc, loads[4])
+        mz += np.interp(tk, tc, loads[5])
     x[ix[11]], x[ix[12]], x[ix[13]] = fx / mass, fy / mass, fz / mass
     x[ix[14]], x[ix[15]], x[ix[16]] = mx * scales[0], my * scales[1], mz * scales[2]
     for k in range(gm_rates.size):
@@ -295,20 +302,20 @@ def _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arm
 
 
 @njit(cache=True)
-def _rates(xk, tk, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref, m_arrays,
+def _rates(xk, tk, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref, m_arrays,
            consts, gyro, g):
-    x = _full_state(xk, tk, 0.0, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref, m_arrays)
+    x = _full_state(xk, tk, 0.0, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref, m_arrays)
     d = _kinematic_rates(x, ix, consts, gyro, g)
     if uses_alpha_dot:
         u, w = xk[0], xk[2]
         alpha_dot = (u * d[2] - w * d[0]) / (u * u + w * w)
-        x = _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref, m_arrays)
+        x = _full_state(xk, tk, alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref, m_arrays)
         d = _kinematic_rates(x, ix, consts, gyro, g)
     return d, x
 
 
 @njit(cache=True)
-def _fly(x_base, t, substeps, uses_alpha_dot, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref, m_arrays,
+def _fly(x_base, t, substeps, uses_alpha_dot, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref, m_arrays,
          consts, gyro, g):
     N = t.size
     xs = np.full((N, x_base.size), np.nan)
@@ -321,7 +328,7 @@ def _fly(x_base, t, substeps, uses_alpha_dot, ix, gm_rates, tc, ctrl, geometry, 
     for k in range(N):
         ok = _inside(xk, ix)
         if ok:
-            d, x_full = _rates(xk, t[k], uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales,
+            d, x_full = _rates(xk, t[k], uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales,
                                aero_ref, m_arrays, consts, gyro, g)
         finite = True
         for i in range(x_full.size):
@@ -339,13 +346,13 @@ def _fly(x_base, t, substeps, uses_alpha_dot, ix, gm_rates, tc, ctrl, geometry, 
             if step == 0:
                 k1 = d
             else:
-                k1 = _rates(xk, tt, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales, aero_ref,
+                k1 = _rates(xk, tt, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales, aero_ref,
                             m_arrays, consts, gyro, g)[0]
-            k2 = _rates(xk + 0.5 * h * k1, tt + 0.5 * h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry,
+            k2 = _rates(xk + 0.5 * h * k1, tt + 0.5 * h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry,
                         arms, scales, aero_ref, m_arrays, consts, gyro, g)[0]
-            k3 = _rates(xk + 0.5 * h * k2, tt + 0.5 * h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry,
+            k3 = _rates(xk + 0.5 * h * k2, tt + 0.5 * h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry,
                         arms, scales, aero_ref, m_arrays, consts, gyro, g)[0]
-            k4 = _rates(xk + h * k3, tt + h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, geometry, arms, scales,
+            k4 = _rates(xk + h * k3, tt + h, uses_alpha_dot, x_base, ix, gm_rates, tc, ctrl, loads, geometry, arms, scales,
                         aero_ref, m_arrays, consts, gyro, g)[0]
             xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             if not _inside(xk, ix):
@@ -358,7 +365,7 @@ def _fly(x_base, t, substeps, uses_alpha_dot, ix, gm_rates, tc, ctrl, geometry, 
 
 
 def fly_compiled(model, aircraft, x0, t, controls, control_t=None, layout=None, substeps: int = 2,
-                 compiled: CompiledModel | None = None):
+                 compiled: CompiledModel | None = None, loads=None):
     """:func:`ebm.simulate.fly_model` in the compiled loop: the same arguments and the same
     ``(xs, stopped_at, message)``; ``compiled`` reuses a :func:`compile_model` of ``model``."""
     S = aircraft.layout if layout is None else layout
@@ -383,9 +390,11 @@ def fly_compiled(model, aircraft, x0, t, controls, control_t=None, layout=None, 
     m_arrays = (cm.alpha_centres, cm.beta_centres, cm.fold, cm.odd, cm.fitted, cm.intercept, cm.first_term,
                 cm.n_terms, cm.term_value, cm.term_factors, cm.factor_var, cm.factor_mean, cm.factor_lo, cm.factor_hi,
                 cm.ortho, cm.nearest_i, cm.nearest_j, cm.n_nearest)
+    load_rows = (np.zeros((0, tc.size)) if loads is None else
+                 np.ascontiguousarray(np.asarray(loads, dtype=float).reshape(tc.size, 6).T))
     xs, stopped = _fly(
         np.asarray(x0, dtype=float).copy(), t, int(substeps), "alpha_dot_hat" in model.variables, ix,
-        np.concatenate([gm[1::3], gm[2::3]]).astype(np.int64), tc, ctrl,
+        np.concatenate([gm[1::3], gm[2::3]]).astype(np.int64), tc, ctrl, load_rows,
         np.array([aircraft.span, aircraft.chord, aircraft.wing_area, aircraft.mass]), np.asarray(arms, float),
         np.asarray(scales, float), np.asarray(aircraft.aero_reference, dtype=float),
         m_arrays, np.array([c.C1, c.C2, c.C4, c.C5, c.C6, c.C8, c.C9, c.C11]), np.asarray(c.gyro, float),

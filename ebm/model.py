@@ -19,8 +19,13 @@ Negative sideslip: when the grid folds, the point is mirrored (beta, p_hat,
 r_hat, da, dr change sign), evaluated, and CY, Cl, Cn are mirrored back.
 
 ``model.json`` (:meth:`AeroModel.to_dict` / :meth:`AeroModel.from_dict`) keeps
-the grid, the fold, and every fit with its terms' definitions (means and
-orthogonalisation constants), values, standard errors and partial F.
+the grid, the fold, the regression settings (with the structure-selection rule)
+and every fit with its terms' definitions (means and orthogonalisation
+constants), values, colour-corrected standard errors ``se`` beside the nominal
+``se_nominal``, partial F, and the residual colour the errors were made with
+(``runs``, ``tau``, ``n_eff``, ``lags``; :mod:`ebm.regression`).  A file
+written before these keys existed reads with NaN for them and its rule as
+'nominal'.
 """
 from __future__ import annotations
 
@@ -217,9 +222,11 @@ class AeroModel:
                 "subspace": sid, "coefficient": coef, "status": f.status, "samples": f.n, "message": f.message,
                 "intercept": f.intercept, "intercept_se": f.intercept_se, "r2": f.r2, "s2": f.s2, "condition": f.condition,
                 "lack_of_fit": f.lack_of_fit, "adequate": f.adequate,
+                "intercept_se_nominal": f.intercept_se_nominal, "selection": f.selection, "runs": f.runs,
+                "tau": f.tau, "n_eff": f.n_eff, "lags": f.lags,
                 "terms": [{"name": t.term.name, "factors": list(t.term.factors), "means": list(t.term.means),
                            "ortho": list(t.term.ortho), "bounds": [list(b) for b in t.term.bounds],
-                           "value": t.value, "se": t.se, "partial_f": t.partial_f}
+                           "value": t.value, "se": t.se, "partial_f": t.partial_f, "se_nominal": t.se_nominal}
                           for t in f.terms],
             })
         c = self.config
@@ -233,7 +240,10 @@ class AeroModel:
             "regression": {"f_enter": c.f_enter, "f_remove": c.f_remove, "min_samples": c.min_samples,
                            "samples_per_parameter": c.samples_per_parameter,
                            "max_condition": c.max_condition, "max_lack_of_fit": c.max_lack_of_fit, "min_excitation": c.min_excitation, "forced": list(c.forced), "candidates": list(c.candidates),
-                           "control_products": list(c.control_products), "max_terms": c.max_terms},
+                           "control_products": list(c.control_products), "max_terms": c.max_terms,
+                           "selection": c.selection, "alpha_enter": c.alpha_enter, "alpha_remove": c.alpha_remove,
+                           "lag_factor": c.lag_factor, "covariance": c.covariance,
+                           "maneuver_offsets": c.maneuver_offsets},
             "fits": fits,
         }
 
@@ -252,6 +262,10 @@ class AeroModel:
                 max_condition=float(r["max_condition"]), max_lack_of_fit=float(r.get("max_lack_of_fit", 2.0)),
                 min_excitation=float(r.get("min_excitation", 0.0)), forced=tuple(r["forced"]), candidates=tuple(r["candidates"]),
                 control_products=tuple(r["control_products"]), max_terms=int(r["max_terms"]),
+                # a file without a selection rule was made by the nominal one (the only rule before 'effective')
+                selection=str(r.get("selection", "nominal")), alpha_enter=float(r.get("alpha_enter", 0.05)),
+                alpha_remove=float(r.get("alpha_remove", 0.10)), lag_factor=float(r.get("lag_factor", 3.0)),
+                covariance=str(r.get("covariance", "morelli")), maneuver_offsets=bool(r.get("maneuver_offsets", False)),
             )
             fits = {}
             for f in d["fits"]:
@@ -259,13 +273,15 @@ class AeroModel:
                     TermFit(Term(t["name"], tuple(t["factors"]), tuple(float(m) for m in t["means"]),
                                  tuple(float(o) for o in t["ortho"]),
                                  tuple((float(lo), float(hi)) for lo, hi in t.get("bounds", ()))),
-                            float(t["value"]), float(t["se"]), float(t["partial_f"]))
+                            float(t["value"]), _num(t["se"]), _num(t["partial_f"]), _num(t.get("se_nominal")))
                     for t in f["terms"]
                 )
                 fits[(f["subspace"], f["coefficient"])] = Fit(
                     f["coefficient"], f["subspace"], f["status"], int(f["samples"]), _num(f["intercept"]),
                     _num(f["intercept_se"]), terms, _num(f["r2"]), _num(f["s2"]), _num(f["condition"]),
                     f.get("message", ""), _num(f.get("lack_of_fit")), config.max_lack_of_fit,
+                    _num(f.get("intercept_se_nominal")), str(f.get("selection", "")), int(f.get("runs", 0)),
+                    _num(f.get("tau")), _num(f.get("n_eff")), int(f.get("lags", 0)),
                 )
         except ModelError:
             raise
@@ -278,13 +294,15 @@ def identify(histories, grid: SubspaceGrid, controls=(), config: RegressionConfi
              aircraft: str = "") -> tuple[AeroModel, dict]:
     """Sort coefficient histories into ``grid`` and fit every coefficient in every subspace.
 
-    Returns the model and the :func:`~ebm.subspaces.partition` of the samples.
+    Each subspace's fits get its samples' maneuver labels (:attr:`~ebm.subspaces.SubspaceSamples.maneuver`),
+    from which :func:`~ebm.regression.stepwise` finds the time-contiguous runs of samples (and the folds of
+    the 'cv' rule).  Returns the model and the :func:`~ebm.subspaces.partition` of the samples.
     """
     parts = partition(histories, grid)
     fits = {}
     for sid, ss in parts.items():
         for coef in COEFFICIENTS:
-            fits[(sid, coef)] = stepwise(sid, coef, ss.data, config, controls=tuple(controls))
+            fits[(sid, coef)] = stepwise(sid, coef, ss.data, config, controls=tuple(controls), maneuver=ss.maneuver)
     return AeroModel(grid, FrozenMap(fits), aircraft, tuple(controls), config), parts
 
 

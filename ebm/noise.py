@@ -62,7 +62,7 @@ from .states import GM_QUANTITIES
 
 __all__ = [
     "NoiseConfig", "NoiseEstimate", "estimate_noise", "statistics", "m_step", "gm_noise_shape",
-    "white_noise_sigma", "quantisation_step", "innovation_nll",
+    "white_noise_sigma", "quantisation_step", "innovation_nll", "process_indices", "WALK_STATES",
 ]
 
 
@@ -74,15 +74,17 @@ class NoiseConfig:
     the iteration stops when a cycle raises the log-likelihood by less than ``likelihood_tolerance`` (1:
     what moving every parameter by a fraction of its standard error would) and changes no measurement
     sigma by more than ``tolerance`` (relative), or when no EM step raises it any more;
-    ``estimate_process`` whether the Gauss-Markov densities are estimated; ``min_sigma_fraction`` the
+    ``accelerator`` "qn1" (the default) or "squarem" (:func:`estimate_noise`);
+    ``estimate_process`` whether the process densities are estimated; ``min_sigma_fraction`` the
     floor of every estimated measurement sigma relative to its starting value; ``min_bandwidth_fraction``
     that of every density's bandwidth (a density scales with the sixth power of the bandwidth it gives
     the filter, :mod:`ebm.estimation`).
     """
 
-    max_iterations: int = 8
+    max_iterations: int = 20
     tolerance: float = 0.05
     likelihood_tolerance: float = 1.0
+    accelerator: str = "qn1"
     estimate_process: bool = True
     min_sigma_fraction: float = 0.05
     min_bandwidth_fraction: float = 0.01
@@ -92,6 +94,8 @@ class NoiseConfig:
             raise ValueError(f"NoiseConfig.max_iterations = {self.max_iterations!r}: must be an integer >= 1")
         if not (0.0 < self.tolerance < 1.0):
             raise ValueError(f"NoiseConfig.tolerance = {self.tolerance!r}: must be in (0, 1)")
+        if self.accelerator not in ("qn1", "squarem"):
+            raise ValueError(f"NoiseConfig.accelerator = {self.accelerator!r}: must be 'qn1' or 'squarem'")
         if not (0.0 <= self.min_sigma_fraction < 1.0):
             raise ValueError(f"NoiseConfig.min_sigma_fraction = {self.min_sigma_fraction!r}: must be in [0, 1)")
 
@@ -105,9 +109,10 @@ class NoiseEstimate:
     channels : measurement channels, in the filter's order
     sigma_start, sigma : (m,)  starting and estimated noise standard deviation per channel (SI)
     estimated : (m,) bool      which channels' sigmas were estimated (the others kept as given)
-    gm_states : the Gauss-Markov noise states (``X_ddot .. N_ddot``)
-    q_start, q : (6,)          starting and estimated spectral densities of their driving noise
-                               [m^2/s^5 for X..Z, rad^2/s^5 for L..N]
+    process_states : the states with a process-noise density the estimation may set: ``X_ddot .. N_ddot``,
+                     then ``u v w z`` (:data:`WALK_STATES`) and any random-walk calibration
+    q_start, q :               starting and estimated spectral densities of their driving noise
+                               [m^2/s^9 for X..Z, rad^2/s^9 for L..N; m^2/s^3 for u v w, m^2/s for z]
     nll : (iterations + 1,)    innovation negative log-likelihood of each pass (the last with the final values)
     iterations : M-steps made
     converged : bool           the last M-step changed no sigma by more than the tolerance
@@ -118,7 +123,7 @@ class NoiseEstimate:
     sigma_start: np.ndarray
     sigma: np.ndarray
     estimated: np.ndarray
-    gm_states: tuple[str, ...]
+    process_states: tuple[str, ...]
     q_start: np.ndarray
     q: np.ndarray
     nll: np.ndarray
@@ -129,6 +134,12 @@ class NoiseEstimate:
     def sigma_of(self, channel: str) -> float:
         """The estimated sigma of ``channel`` (SI)."""
         return float(self.sigma[self.channels.index(channel)])
+
+
+#: the largest step of QN1 in a measurement variance's logarithm (a factor of 3) and in a density's (10): the
+#: measurement noise starts near its answer, a density may be orders of magnitude from it
+_MAX_LOG_STEP_R = float(np.log(3.0))
+_MAX_LOG_STEP_Q = float(np.log(10.0))
 
 
 def gm_noise_shape(h: float) -> np.ndarray:
@@ -183,14 +194,32 @@ def _gm_indices(layout) -> list[int]:
     return [layout.index(f"{qty}_ddot") for qty in GM_QUANTITIES]
 
 
+#: The kinematic states whose model-noise density the estimation sets besides the Gauss-Markov ones: the
+#: velocities (gusts, which a calm-air model leaves out) and the altitude (static-pressure errors that vary
+#: with angle of attack, sideslip and speed).
+WALK_STATES: tuple[str, ...] = ("u", "v", "w", "z")
+
+
+def process_indices(problem) -> list[int]:
+    """The states whose process-noise density the estimation may set: the six Gauss-Markov noise states
+    ``X_ddot .. N_ddot``, then those of :data:`WALK_STATES` and the calibrations that have a density (a
+    random walk) in the problem's Q."""
+    S = problem.layout
+    q = np.diag(problem.model.Q)
+    walks = [S.index(n) for n in WALK_STATES] + list(range(S.n)[S.CAL])
+    return _gm_indices(S) + [i for i in walks if q[i] > 0]
+
+
 def statistics(problem, fr, sm) -> tuple[np.ndarray, np.ndarray]:
     """The E-step's sums per sample (module docstring): ``hph`` (N, m), ``h_i^T P_k|N h_i`` of every used
-    channel (NaN where unused), and ``gms`` (N, 6), ``lambda_b^T M lambda_b - tr(M Lambda_bb)`` per
-    Gauss-Markov block (NaN at the first sample).  From the compiled smoother's own sums, or from the
-    reference's full matrices (``fr`` from :func:`ebm.ekf.ekf`, ``sm`` from
-    ``mbf_smoother(..., adjoints=True)``)."""
+    channel (NaN where unused), and ``qs`` (N, len(process_indices)): per Gauss-Markov block
+    ``lambda_b^T M lambda_b - tr(M Lambda_bb)``, per other state ``h (lambda_i^2 - Lambda_ii)``
+    (NaN at the first sample).  From the compiled smoother's own sums, or from the reference's full
+    matrices (``fr`` from :func:`ebm.ekf.ekf`, ``sm`` from ``mbf_smoother(..., adjoints=True)``)."""
+    S = problem.layout
+    walks = process_indices(problem)[len(GM_QUANTITIES):]
     if sm.measurement_variance is not None and sm.gm_statistic is not None:
-        return sm.measurement_variance, sm.gm_statistic
+        return sm.measurement_variance, np.concatenate([sm.gm_statistic, sm.walk_statistic[:, walks]], axis=1)
     if fr.H is None or sm.P is None or sm.lam_prior is None:
         raise ValueError("statistics need the compiled smoother's sums, or the reference filter's H with "
                          "the reference smoother's P and adjoints (mbf_smoother(..., adjoints=True))")
@@ -199,20 +228,24 @@ def statistics(problem, fr, sm) -> tuple[np.ndarray, np.ndarray]:
     HP = np.einsum("kin,knj->kij", fr.H, sm.P)
     both = np.einsum("kij,kij->ki", HP, fr.H)
     hph[fr.used] = both[fr.used]
-    gms = np.full((N, len(GM_QUANTITIES)), np.nan)
-    layout = problem.layout
-    for b, qty in enumerate(GM_QUANTITIES):
-        blk = layout.gm_block(qty)
-        for k in range(1, N):
-            M = gm_noise_shape(float(fr.t[k] - fr.t[k - 1]))
+    qs = np.full((N, len(GM_QUANTITIES) + len(walks)), np.nan)
+    for k in range(1, N):
+        h = float(fr.t[k] - fr.t[k - 1])
+        M = gm_noise_shape(h)
+        for b, qty in enumerate(GM_QUANTITIES):
+            blk = S.gm_block(qty)
             lam = sm.lam_prior[k, blk]
-            gms[k, b] = float(lam @ M @ lam - np.sum(M * sm.Lam_prior[k, blk, blk]))
-    return hph, gms
+            qs[k, b] = float(lam @ M @ lam - np.sum(M * sm.Lam_prior[k, blk, blk]))
+        for j, i in enumerate(walks):
+            qs[k, len(GM_QUANTITIES) + j] = h * (sm.lam_prior[k, i] ** 2 - sm.Lam_prior[k, i, i])
+    return hph, qs
 
 
-def m_step(problem, sm, hph: np.ndarray, gms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The M-step (module docstring): new measurement variances ``r`` (m,) and Gauss-Markov densities
-    ``q`` (6,) from the smoothed states of ``sm`` and the E-step's sums of :func:`statistics`."""
+def m_step(problem, sm, hph: np.ndarray, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The M-step (module docstring): new measurement variances ``r`` (m,) and process-noise densities ``q``
+    of :func:`process_indices` from the smoothed states of ``sm`` and the E-step's sums of :func:`statistics`
+    (a Gauss-Markov block's three-dimensional noise, ``q + q^2 / (3K) sum``; the white noise on another
+    state, ``q + q^2 / K sum``, the interval's noise taken as ``q h`` on that state alone)."""
     model = problem.model
     z = problem.z
     eps = z - model.h(sm.x)
@@ -226,21 +259,21 @@ def m_step(problem, sm, hph: np.ndarray, gms: np.ndarray) -> tuple[np.ndarray, n
         u = used[:, i]
         if u.any():
             r[i] = float(np.mean(eps[u, i] ** 2 + hph[u, i]))
-    q_all = np.diag(model.Q)
-    gi = _gm_indices(problem.layout)
-    q_old = q_all[gi]
-    ok = np.isfinite(gms)
+    q_old = np.diag(model.Q)[process_indices(problem)]
+    dims = np.array([3.0] * len(GM_QUANTITIES) + [1.0] * (q_old.size - len(GM_QUANTITIES)))
+    ok = np.isfinite(qs)
     K = ok.sum(axis=0)
-    sums = np.where(ok, gms, 0.0).sum(axis=0)
-    q = np.where(K > 0, q_old + q_old**2 * sums / (3.0 * np.maximum(K, 1)), q_old)
+    sums = np.where(ok, qs, 0.0).sum(axis=0)
+    q = np.where(K > 0, q_old + q_old**2 * sums / (dims * np.maximum(K, 1)), q_old)
     return r, q
 
 
-def _with_noise(problem, r: np.ndarray, q_gm: np.ndarray):
-    """``problem`` with measurement variances ``r`` and Gauss-Markov densities ``q_gm``."""
+def _with_noise(problem, r: np.ndarray, q: np.ndarray):
+    """``problem`` with measurement variances ``r`` and the densities ``q`` of :func:`process_indices` (the six
+    Gauss-Markov ones first: a (6,) ``q`` sets those alone)."""
     Q = np.array(problem.model.Q, dtype=float)
-    gi = _gm_indices(problem.layout)
-    Q[gi, gi] = q_gm
+    qi = process_indices(problem)[:len(q)]
+    Q[qi, qi] = q
     return replace(problem, model=replace(problem.model, R=np.diag(r), Q=Q))
 
 
@@ -248,11 +281,21 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
                    reference: bool = False):
     """Estimate the noise of ``problem`` (an :class:`~ebm.estimation.EstimationProblem`) by EM.
 
-    The EM map is accelerated by SQUAREM (Varadhan & Roland, Scand. J. Statist. 35, 2008, scheme S3) on
-    the logarithms of the estimated variances and densities: two EM steps from theta_0 give r and v,
-    the step ``theta' = theta_0 - 2 alpha r + alpha^2 v`` with ``alpha = -|r| / |v|`` (at most -1, which is
-    plain EM) is tried and kept where its likelihood beats the second EM step's, else the iteration goes
-    on from the EM steps.  Each filter and smoother pass counts as an iteration.
+    The EM map M works on the logarithms of the estimated variances and densities, and is accelerated:
+
+    * ``qn1`` (default): Jamshidian & Jennrich's QN1 (J. R. Statist. Soc. B 59, 1997), Broyden's method
+      for the fixed point ``M(theta) - theta = 0``: the step ``-A (M(theta) - theta)`` with A updated by
+      Broyden's inverse rank-one formula from each pass, starting at ``-I`` (a plain EM step); a step
+      of more than a factor 3 in a measurement variance or 10 in a density is shortened, and one that
+      lowers the likelihood sends A back to ``-I``;
+    * ``squarem``: SQUAREM (Varadhan & Roland, Scand. J. Statist. 35, 2008, scheme S3): two EM steps
+      from theta_0 give r and v, the step ``theta' = theta_0 - 2 alpha r + alpha^2 v`` with ``alpha =
+      -|r| / |v|`` (at most -1, plain EM) is kept where its likelihood beats the second EM step's.
+
+    QN1 is the default: near the answer it converges superlinearly, where EM, and SQUAREM less so,
+    crawl along a weakly determined density (the altitude's model noise is one: an altimeter's slow
+    error seen through its white noise; tests/ebm/test_noise.py).  Each filter and smoother pass counts
+    as an iteration.
 
     Parameters
     ----------
@@ -261,9 +304,9 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
     estimate_channels : array of bool, shape (m,)
         Which channels' variances to estimate; the others are kept.
     config : NoiseConfig
-    estimate_blocks : array of bool, shape (6,), optional
-        Which Gauss-Markov blocks' densities to estimate (X..N); by default all when
-        ``config.estimate_process``, else none.
+    estimate_blocks : array of bool, shape (len(process_indices),), optional
+        Which process-noise densities to estimate (the Gauss-Markov blocks X..N, then the random-walk
+        calibrations); by default all when ``config.estimate_process``, else none.
     reference : bool
         Run the reference filter and smoother instead of the compiled ones.
 
@@ -285,7 +328,7 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
     if est.shape != (m,):
         raise ValueError(f"estimate_channels must have shape ({m},), got {est.shape}")
     r0 = np.diag(problem.model.R).copy()
-    gi = _gm_indices(problem.layout)
+    gi = process_indices(problem)
     q0 = np.diag(problem.model.Q)[gi].copy()
     floor_r = (config.min_sigma_fraction**2) * r0
     for i in range(m):
@@ -298,8 +341,8 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
     else:
         est_q = np.asarray(estimate_blocks, dtype=bool)
         if est_q.shape != (len(gi),):
-            raise ValueError(f"estimate_blocks must have shape ({len(gi)},), got {est_q.shape}")
-    est_q = est_q & (q0 > 0)  # a block without noise stays without
+            raise ValueError(f"estimate_blocks must have shape ({len(gi)},) (process_indices), got {est_q.shape}")
+    est_q = est_q & (q0 > 0)  # a state without noise stays without
 
     def pack(r, q):
         return np.concatenate([np.log(r[est]), np.log(q[est_q])])
@@ -311,6 +354,8 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
         return np.where(est, np.maximum(r, floor_r), r), np.where(est_q, np.maximum(q, floor_q), q)
 
     history = []
+    compiled = [False]
+    dims = np.array([3.0] * len(GM_QUANTITIES) + [1.0] * (len(gi) - len(GM_QUANTITIES)))
 
     class Pass:
         """One filter and smoother pass at ``theta``: its problem, results, likelihood and EM image."""
@@ -318,11 +363,19 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
         def __init__(self, theta):
             self.theta = pack(*unpack(theta))  # on the floors
             self.problem = _with_noise(problem, *unpack(self.theta))
-            self.fr, self.sm = filter_and_smooth(self.problem, reference=reference, adjoints=reference)
+            self.fr, self.sm = filter_and_smooth(self.problem, reference=reference, adjoints=reference,
+                                                 supported=compiled[0])
+            compiled[0] = self.fr.method == "compiled"  # the model is the same in every pass: checked once
             self.nll = innovation_nll(self.fr)
             history.append(self.nll)
-            r_new, q_new = m_step(self.problem, self.sm, *statistics(self.problem, self.fr, self.sm))
+            hph, qs = statistics(self.problem, self.fr, self.sm)
+            r_new, q_new = m_step(self.problem, self.sm, hph, qs)
             self.image = pack(*unpack(pack(r_new, q_new)))
+            # the log-likelihood's gradient in theta (Fisher's identity through the M-step): d L / d log v =
+            # (d N / 2) (v_new / v - 1) for a variance v seen d-dimensionally in N samples or intervals
+            counts = np.concatenate([(np.isfinite(problem.z) & np.isfinite(hph)).sum(axis=0)[est],
+                                     (dims * np.isfinite(qs).sum(axis=0))[est_q]])
+            self.grad = 0.5 * counts * np.expm1(pack(r_new, q_new) - pack(*unpack(self.theta)))
 
     def change(a, b):
         """Largest relative change of a sigma between log-variance vectors ``a`` and ``b``."""
@@ -338,11 +391,54 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
     def sigma_change(a):
         return change(a.theta[:n_sig], a.image[:n_sig])
 
+    tol_gain = config.likelihood_tolerance * max(1.0, current.theta.size / 4.0)
+    A = -np.eye(current.theta.size)  # QN1's approximation of -(J - I)^-1, J the EM map's Jacobian: EM to start
+    cap = np.concatenate([np.full(n_r, _MAX_LOG_STEP_R), np.full(current.theta.size - n_r, _MAX_LOG_STEP_Q)])
+    gain = float("nan")  # no step taken yet
     while not message:
         if len(history) > config.max_iterations:
             message = (f"not converged in {len(history) - 1} iterations (last likelihood gain {gain:.3g}, largest "
                        f"change of a measurement sigma {100 * sigma_change(current):.2g} %)")
             break
+        if config.accelerator == "qn1":
+            previous = current
+            try:
+                g = current.image - current.theta
+                step = -A @ g
+                big = float(np.max(np.abs(step) / cap))
+                if big > 1.0:
+                    step /= big
+                trial = Pass(current.theta + step)
+                if not trial.nll < current.nll and not np.allclose(A, -np.eye(A.shape[0])):
+                    A = -np.eye(A.shape[0])  # the secant model misled: back to EM
+                    trial = Pass(current.image)
+                if not trial.nll < current.nll:
+                    trial = Pass(current.theta + 0.5 * (current.image - current.theta))
+                if not trial.nll < current.nll:
+                    converged = True
+                    message = (f"converged in {len(history) - 1} iterations (no EM step raises the likelihood any "
+                               f"more; largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
+                    break
+                dtheta = trial.theta - current.theta
+                dg = (trial.image - trial.theta) - g
+                denom = float(dtheta @ A @ dg)
+                if abs(denom) > 1e-12 * float(np.linalg.norm(dtheta) * np.linalg.norm(A @ dg)) and abs(denom) > 0:
+                    A = A + np.outer(dtheta - A @ dg, dtheta @ A) / denom  # Broyden's (good) inverse update
+                current = trial
+            except FilterError as e:
+                message = (f"stopped after {len(history) - 1} iterations: the filter failed with the next values "
+                           f"({e}); the best values kept")
+                break
+            if current.nll < best.nll:
+                best = current
+            gain = previous.nll - current.nll
+            # the gain the next step promises on the secant model: 1/2 g^T (-A (M(theta) - theta))
+            promised = 0.5 * float(current.grad @ (-A @ (current.image - current.theta)))
+            if gain < tol_gain and promised < tol_gain and sigma_change(current) < config.tolerance:
+                converged = True
+                message = (f"converged in {len(history) - 1} iterations (likelihood gain {gain:.3g}, next step's "
+                           f"{promised:.3g}; largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
+            continue
         try:
             previous = current
             first = Pass(current.image)  # the EM step
@@ -369,13 +465,13 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
         if current.nll < best.nll:
             best = current
         gain = previous.nll - current.nll
-        if gain < config.likelihood_tolerance and sigma_change(current) < config.tolerance:
+        if gain < tol_gain and sigma_change(current) < config.tolerance:
             converged = True
             message = (f"converged in {len(history) - 1} iterations (likelihood gain {gain:.3g}, largest change of a "
                        f"measurement sigma {100 * sigma_change(current):.2g} %)")
     estimate = NoiseEstimate(
         channels=tuple(problem.channels), sigma_start=np.sqrt(r0), sigma=np.sqrt(np.diag(best.problem.model.R)),
-        estimated=est, gm_states=tuple(problem.layout.names[i] for i in gi), q_start=q0,
+        estimated=est, process_states=tuple(problem.layout.names[i] for i in gi), q_start=q0,
         q=np.diag(best.problem.model.Q)[gi].copy(), nll=np.array(history), iterations=len(history) - 1,
         converged=converged, message=message,
     )

@@ -22,16 +22,141 @@ subspace mean: Eq. (42), ``C = C_mean + C_alpha (alpha - alpha_mean) + ...``.
 Least squares (Eq. 38) by a QR factorisation, the parameter covariance
 ``s^2 (X^T X)^-1`` (Eq. 39) from the triangular factor, ``s^2`` by Eq. (40).
 
-Stepwise selection (forward-backward, partial F): the linear alpha and beta
-terms are forced in (paper); then repeatedly the candidate with the largest
-partial F enters if F > ``f_enter``, and the term in the model with the
-smallest partial F leaves if F < ``f_remove`` (``f_remove < f_enter`` so
-the search cannot cycle).  Defaults and why: the samples of a subspace come
-from smoothed 20 Hz histories whose residuals are strongly autocorrelated, so
-the nominal F distribution overstates the evidence by roughly the
-correlation length in samples (about 5-10 here); the textbook 5 % thresholds
-(F of 4) would then admit spurious terms, and ``f_enter = 20``,
-``f_remove = 15`` correspond to about 4 at the effective sample size.
+Coloured residuals.  The samples of a subspace are stretches of smoothed
+20-25 Hz time histories of a few maneuvers; their residuals are strongly
+autocorrelated, and Eq. (39), which takes the n samples as independent,
+understates the parameters' errors by about the square root of the residuals'
+correlation time in samples, while a partial F built on it overstates the
+evidence for a term by that time.  A subspace filled by a few long maneuvers
+then admits every candidate.  Hence:
+
+* Runs (:func:`sample_runs`).  The subspace's samples, in time order within
+  each maneuver, are split into runs of consecutive samples: a run ends where
+  the maneuver changes or ``t`` jumps (the maneuver left the subspace and came
+  back).  Autocorrelations pair samples of the same run only.  Without ``t``
+  every sample is a run of its own (independent samples).
+* Colour (:func:`residual_autocorrelation`, :func:`correlation_time`,
+  :class:`ResidualColour`).  ``rho_k`` of the residuals pooled over the runs;
+  the integrated correlation time ``tau = 1 + 2 sum_k rho_k`` over Geyer's
+  initial positive sequence (the data choose the window); the effective
+  sample count ``n_eff = n / tau``; the lag window of the standard errors
+  ``lags = ceil(lag_factor tau)`` (``lag_factor`` 3), less than the longest run.
+* Standard errors (:func:`colour_covariance`; ``covariance`` 'morelli').
+  Morelli & Klein's colored-residual covariance (Aircraft System
+  Identification, ch. 5) ``(X^T X)^-1 X^T R X (X^T X)^-1 n / (n - p)``, with
+  ``R`` the residual autocovariance within runs, Bartlett-tapered over the lag
+  window.  It is each term's ``se`` (and the intercept's), ``partial_f`` is
+  ``(value / se)^2``, and Eq. (39)'s error stays beside it as ``se_nominal``.
+  With white residuals the two agree (the window shrinks to a few lags).
+  ``covariance='hac'`` gives the Newey-West form (:func:`hac_covariance`,
+  robust also to a colour that changes with the regressors, noisier).
+
+Structure selection (``selection``; :data:`SELECTIONS`).  The linear alpha and
+beta terms are forced in (paper); the other candidates enter and leave by
+forward-backward steps, one term a step, under one of five rules:
+
+* 'nominal': the term with the largest partial F
+  ``(RSS_without - RSS_with) / s^2`` enters if F > ``f_enter`` (20), the
+  weakest leaves if F < ``f_remove`` (15): Eq. (39)'s independence, with
+  thresholds set on our own simulator to allow for the colour there.
+* 'effective' (the default): the same F with each term's effective sample
+  count, ``theta^2 / (s^2 a^T P a)`` instead of ``theta^2 / (s^2 a^T a)``
+  (``a`` the term's row of (X^T X)^-1 X^T, ``P`` the tapered residual
+  autocorrelation within runs, so ``a^T a / a^T P a`` is n_eff / n for that
+  term), against the F(1, n_eff - p) quantile at ``1 - alpha_enter / m``
+  (``alpha_enter`` 5 %, m the candidates out of the model: Bonferroni, so
+  that a step admits a term where none belongs with probability at most
+  5 %, not up to 1 - 0.95^m), and a term leaves below the quantile at
+  ``1 - alpha_remove / m`` (10 %).  ``P`` and n_eff come first from the
+  residuals of the richest model the sample count allows (the candidates
+  that lower the RSS most, in turn: a residual that still holds a missing
+  term's smooth structure would pass for strongly coloured noise and hide
+  pairs of terms that only explain the data together, as p_hat and da in
+  Cl), then from those of the selected model, until the selection repeats.
+* 'robust': 'effective' with each term's variance also weighted by the
+  residuals' squares, ``sum_t a_t^2 d_t`` for ``a^T a`` (``d = e^2 /
+  mean(e^2)`` of the same residuals; White's heteroscedastic form times the
+  colour's inflation): a lack of fit that grows with a regressor (a cubic
+  roll damping left to a linear term, a stall) no longer makes a product
+  term with that regressor look significant.
+* 'pse': Morelli's predicted squared error ``PSE = RSS / n + sigma_max^2 p /
+  n_eff`` (Morelli & Klein, ch. 5; ``sigma_max^2`` the variance of y about
+  its mean), the white-noise ``p / n`` penalty made ``p / n_eff``: a term
+  enters while it lowers the PSE.
+* 'cv': a term enters while it lowers the sum of squared errors predicting
+  each maneuver's samples from a fit to the others (leave one maneuver out);
+  with fewer than two maneuvers that can be left out the fit falls back to
+  'effective' and its message says so.
+
+Why 'effective', and when 'robust'.  On a synthetic subspace of four long
+maneuvers (600-900 samples at 25 Hz, smooth random regressors, AR(1)
+residuals with rho 0.95, tau about 36; four true terms among 18 candidates;
+50 seeds, ``tests/ebm/test_regression.py``): 'nominal' enters 3.2 spurious
+terms a fit (every seed), 'cv' 3.7 (the best of 18 candidates lowers a noisy
+cross-validation error by chance), 'effective' 0.08 (4 seeds of 50) and
+keeps every true term, 'robust' 0.18 (8 seeds) and keeps them, 'pse' none
+but misses 5 of the 200 true ones (its penalty asks a term to explain
+1 / n_eff of y's whole variance, however well it is determined).  The corrected 95 % intervals of the true terms
+cover 0.92, the nominal ones 0.34.  On the default synthetic campaign
+(``tests/ebm/test_pipeline.py``; tau 1-24 samples, median 2, so the rules
+differ less) 'effective' passes every check and 'nominal' too; 'robust'
+selects Cl_da in 7 subspaces instead of 10 (where p_hat and da explain Cl
+only together, the weighting makes each alone fall short), 'pse' misses CD
+by more than 10 % in one subspace, 'cv' Cm in one.  On the JSBSim campaign
+of ``benchmarks/jsbsim_accuracy.py`` (an independent truth, nothing set on
+it), derivatives within 30 % at the subspace centres: 'nominal' 89 of 126,
+'effective' 88, 'robust' 95, 'pse' 104, 'cv' 55; static CL / Cm / CD within
+their tolerances 18 / 18 / 22 of 23, 18 / 20 / 22, 18 / 19 / 21,
+20 / 17 / 20, 20 / 20 / 22; the held-out stall's q Theil U 0.137, 0.117,
+0.115, 0.152, 0.135.  On the DLR ATTAS recordings (``benchmarks/
+attas_accuracy.py``, the six linear-range maneuvers with Elv2 held out;
+one subspace holds 2,878 samples of five maneuvers with residual tau 8-190
+samples), the cruise derivatives within 25 % of the book's output-error
+estimates: 'nominal' 4, 'effective' 5, 'robust' 5, 'pse' 4, 'cv' 4 of 9,
+Elv2 flown with q Theil U 0.28, 0.30, 0.29, 0.33, 0.28: pooled, every rule
+takes the maneuvers' trim differences for slopes (Cm_q + Cm_alphadot -8.6
+to -12.8 against the book's -25.4), which maneuver offsets (below) remove.
+'effective' is the default: the one rule that admits almost no spurious
+term in the synthetic truth, misses no true one and keeps every accuracy
+check of the default campaign.  Where the residuals show lack of fit (real
+flight data, ``adequate`` false), try 'robust', and 'pse' for a model to fly.
+
+Maneuver offsets (``maneuver_offsets``, default False).  The pooled fit of
+Eq. (37) takes every sample of a subspace to follow one function of the
+regressors.  Maneuvers flown on different days, at different trims
+(stabiliser, thrust, fuel, a flap), do not: each sits on its own level of the
+coefficient, and where those levels follow the trim alpha or elevator of
+the maneuvers, the pooled slopes take them for derivatives.  With
+``maneuver_offsets`` every maneuver of the subspace gets an intercept of
+its own: the columns and the coefficient are taken about their mean within
+each maneuver (:class:`_Within`), the slopes come from the variation within
+each maneuver only (exactly the least squares fit with one dummy column per
+maneuver; the tests hold it to statsmodels'), every test and ``s^2`` take
+the offsets' m - 1 degrees of freedom off, ``theta_0`` is the mean over the
+subspace's samples, and the fit's message gives the offsets' RMS and
+largest value.  On ATTAS the offsets bring 7 of the 9 cruise derivatives
+within 25 % of the book with 'nominal', 'effective', 'robust' and 'pse'
+(Cm_q + Cm_alphadot -20.3 to -21.2, Cm_de -1.26 to -1.30 against -1.50),
+and Elv2's q Theil U to 0.19 ('nominal', 'robust'); on the default
+campaign and on JSBSim, whose maneuvers start from one trim with the
+regressors describing every difference, they cost information (the slopes
+of a subspace a stall crosses briefly rest on few samples within each
+maneuver): JSBSim derivatives within 30 % 88 -> 86 ('effective'), 95 -> 93
+('robust'), the held-out stall's q Theil U 0.115 -> 0.24.  So they are the
+user's choice, from what is known of the campaign, not a default.  Two
+tests to choose them from the data were tried and rejected: a chi-square of
+the pooled residuals' maneuver means (colour corrected) and Hausman's test of
+the within against the pooled slopes (with the colour-corrected covariance
+of their difference) both call for offsets in 90-113 fits of the default
+campaign, which has none: within a subspace the local polynomial's misfit
+differs between maneuvers too, and neither test can tell it from an offset.
+
+What 'effective' does not correct: a residual variance that changes with the
+regressors (that is 'robust'), and, as every forward search, terms that
+only explain the data together (p_hat and da of Cl in a steady roll) enter
+only where one of them does alone (entering pairs as well was tried: it
+fits more of them but misses CD at the centre of a 50-sample subspace of
+the default campaign).
 
 A subspace with fewer than ``min_samples`` samples (15), or whose forced
 terms are ill-conditioned (condition number of the column-scaled design above
@@ -90,15 +215,19 @@ a user can refine the grid there.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg
+from scipy import fft as sfft
+from scipy import linalg, special
 from scipy.linalg import lapack
 
 from .coefficients import LATERAL_ODD
 
-__all__ = ["Term", "TermFit", "Fit", "RegressionConfig", "stepwise", "ols", "design", "DEFAULT_CANDIDATES"]
+__all__ = ["Term", "TermFit", "Fit", "RegressionConfig", "RegressionError", "stepwise", "ols", "design",
+           "DEFAULT_CANDIDATES", "SELECTIONS", "sample_runs", "residual_autocorrelation", "correlation_time",
+           "ResidualColour", "residual_colour", "colour_covariance", "hac_covariance", "COVARIANCES"]
 
 #: Candidate terms by default: variables and products (``*``) of variables; controls are added per aircraft.
 DEFAULT_CANDIDATES: tuple[str, ...] = (
@@ -107,10 +236,42 @@ DEFAULT_CANDIDATES: tuple[str, ...] = (
 )
 FORCED: tuple[str, ...] = ("alpha", "beta")
 
+#: The structure-selection rules (module docstring, "Structure selection"), each with what decides it.
+SELECTIONS: dict[str, str] = {
+    "nominal": "partial F against fixed thresholds f_enter / f_remove, samples taken as independent",
+    "effective": "partial F with each term's effective sample count (the residuals' autocorrelation within runs) "
+                 "against the F(1, n_eff - p) quantile at alpha_enter / alpha_remove (Bonferroni over the candidates "
+                 "of a step)",
+    "robust": "'effective' with each term's variance weighted by the squared residuals as well (robust to a lack "
+              "of fit that grows with a regressor)",
+    "pse": "Morelli's predicted squared error MSE + sigma_max^2 p / n_eff, minimised",
+    "cv": "leave-one-maneuver-out prediction error, minimised ('effective' where fewer than two maneuvers)",
+}
+
+
+#: The colour-corrected covariance estimators (module docstring, "Standard errors").
+COVARIANCES: dict[str, str] = {
+    "morelli": "(X^T X)^-1 X^T R_e X (X^T X)^-1, R_e the residuals' autocovariance within runs, Bartlett-tapered",
+    "hac": "Newey-West: (X^T X)^-1 S (X^T X)^-1, S the Bartlett-weighted autocovariance of x e within runs",
+}
+
+
+class RegressionError(ValueError):
+    """A regression setting that cannot be used (names the setting)."""
+
 
 @dataclass(frozen=True)
 class RegressionConfig:
-    """Stepwise-regression settings (module docstring for the defaults)."""
+    """Stepwise-regression settings (module docstring for the defaults).
+
+    ``selection`` names the structure-selection rule (:data:`SELECTIONS`); ``f_enter`` and ``f_remove``
+    are the thresholds of the 'nominal' rule only; ``alpha_enter`` and ``alpha_remove`` the significance
+    levels of the 'effective' rule (and of 'cv' where it falls back to it); ``lag_factor`` sets the
+    Bartlett lag window of the colour correction to that many residual correlation times, and
+    ``covariance`` names its estimator (:data:`COVARIANCES`; every rule's standard errors);
+    ``maneuver_offsets`` gives every maneuver of a subspace an offset of its own (module docstring,
+    "Maneuver offsets"; default False, the paper's pooled fit).
+    """
 
     f_enter: float = 20.0
     f_remove: float = 15.0
@@ -123,6 +284,25 @@ class RegressionConfig:
     candidates: tuple[str, ...] = DEFAULT_CANDIDATES
     control_products: tuple[str, ...] = ("alpha*de", "beta*da", "beta*dr")
     max_terms: int = 12
+    selection: str = "effective"
+    alpha_enter: float = 0.05
+    alpha_remove: float = 0.10
+    lag_factor: float = 3.0
+    covariance: str = "morelli"
+    maneuver_offsets: bool = False
+
+    def __post_init__(self):
+        if self.selection not in SELECTIONS:
+            raise RegressionError(f"selection = {self.selection!r}: expected one of {', '.join(SELECTIONS)}")
+        if not 0.0 < self.alpha_enter <= self.alpha_remove < 1.0:
+            raise RegressionError(f"alpha_enter = {self.alpha_enter:g}, alpha_remove = {self.alpha_remove:g}: need "
+                                  f"0 < alpha_enter <= alpha_remove < 1 (else the stepwise search can cycle)")
+        if self.covariance not in COVARIANCES:
+            raise RegressionError(f"covariance = {self.covariance!r}: expected one of {', '.join(COVARIANCES)}")
+        if not (math.isfinite(self.lag_factor) and self.lag_factor > 0):
+            raise RegressionError(f"lag_factor = {self.lag_factor:g}: must be a positive number")
+        if not isinstance(self.maneuver_offsets, bool):
+            raise RegressionError(f"maneuver_offsets = {self.maneuver_offsets!r}: expected true or false")
 
 
 @dataclass(frozen=True)
@@ -199,12 +379,18 @@ class Term:
 
 @dataclass(frozen=True)
 class TermFit:
-    """One fitted term: value, standard error (Eq. 39) and partial F (value^2 / se^2)."""
+    """One fitted term: value, standard error and partial F (value^2 / se^2).
+
+    ``se`` is colour corrected (module docstring, "Standard errors": the residuals' autocorrelation within
+    each maneuver's runs of samples); ``se_nominal`` is Eq. (39)'s, which takes the samples as
+    independent; ``partial_f`` is from ``se``.
+    """
 
     term: Term
     value: float
     se: float
     partial_f: float
+    se_nominal: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -214,6 +400,11 @@ class Fit:
     ``status`` is 'fitted', 'too few samples', 'ill-conditioned' or 'poorly excited' (then no terms).
     ``intercept`` is the mean coefficient; ``terms`` the selected terms;
     ``r2``, ``s2`` (Eq. 40), ``condition`` (of the column-scaled design), ``n`` samples.
+    ``intercept_se`` is colour corrected, ``intercept_se_nominal`` Eq. (39)'s.  ``selection`` is the rule
+    that chose the terms (:data:`SELECTIONS`; 'effective' where 'cv' had fewer than two maneuvers, said in
+    ``message``); ``runs`` the time-contiguous runs of samples, ``tau`` the residuals' integrated
+    correlation time [samples], ``n_eff`` = n / tau the effective sample count and ``lags`` the Bartlett
+    lag window [samples] of the standard errors (module docstring, "Standard errors").
     """
 
     coefficient: str
@@ -229,6 +420,12 @@ class Fit:
     message: str = ""
     lack_of_fit: float = float("nan")
     max_lack_of_fit: float = float("inf")
+    intercept_se_nominal: float = float("nan")
+    selection: str = ""
+    runs: int = 0
+    tau: float = float("nan")
+    n_eff: float = float("nan")
+    lags: int = 0
 
     @property
     def adequate(self) -> bool:
@@ -269,10 +466,14 @@ class OLSResult:
     condition: float
 
 
-def design(terms, data) -> np.ndarray:
-    """The design matrix (n, 1 + len(terms)): an intercept column, then each term's values."""
+def design(terms, data, within=None) -> np.ndarray:
+    """The design matrix (n, 1 + len(terms)): an intercept column, then each term's values (within each
+    maneuver, about its mean, where ``within`` gives maneuver offsets)."""
     n = len(data["alpha"])
-    return np.column_stack([np.ones(n)] + [t(data) for t in terms])
+    cols = [t(data) for t in terms]
+    if within is not None:
+        cols = [within(c) for c in cols]
+    return np.column_stack([np.ones(n)] + cols)
 
 
 def _scaled_condition(X: np.ndarray) -> float:
@@ -282,14 +483,16 @@ def _scaled_condition(X: np.ndarray) -> float:
     return float(np.linalg.cond(X / norms))
 
 
-def ols(X: np.ndarray, y: np.ndarray) -> OLSResult:
-    """Eqs. (38)-(41) by QR: parameters, standard errors ``sqrt(diag(s^2 (X^T X)^-1))``, s^2, RSS, R^2."""
+def ols(X: np.ndarray, y: np.ndarray, extra: int = 0) -> OLSResult:
+    """Eqs. (38)-(41) by QR: parameters, standard errors ``sqrt(diag(s^2 (X^T X)^-1))``, s^2, RSS, R^2;
+    ``extra`` parameters fitted outside X (maneuver offsets taken out of X and y) come off the degrees of
+    freedom."""
     n, p = X.shape
     Q, R = linalg.qr(X, mode="economic")
     theta = linalg.solve_triangular(R, Q.T @ y)  # Eq. (38) without forming X^T X
     resid = y - X @ theta
     rss = float(resid @ resid)
-    dof = n - p
+    dof = n - p - extra
     s2 = rss / dof if dof > 0 else float("nan")  # Eq. (40)
     Rinv = linalg.solve_triangular(R, np.eye(p))
     cov = s2 * (Rinv @ Rinv.T)  # Eq. (39): (X^T X)^-1 = R^-1 R^-T
@@ -298,11 +501,244 @@ def ols(X: np.ndarray, y: np.ndarray) -> OLSResult:
                      _scaled_condition(X))
 
 
+# ---------------------------------------------------------------------------
+# the colour of the residuals: runs of samples, autocorrelation, correlation time, covariance
+
+
+def sample_runs(n: int, t=None, maneuver=None, gap: float = 1.5) -> np.ndarray:
+    """The time-contiguous runs of a subspace's samples: start and end (exclusive) indices, shape (k, 2).
+
+    A run ends where the maneuver label changes, or where ``t`` [s] does not advance by a regular step:
+    a step <= 0, or above ``gap`` times the median positive step of that maneuver's samples (a maneuver's
+    samples leave the subspace and come back).  Without ``t`` nothing says which samples are neighbours in
+    time: every sample is a run of its own (the samples are taken as independent).
+    """
+    if n <= 0:
+        return np.zeros((0, 2), int)
+    labels = np.zeros(n, int) if maneuver is None else np.asarray(maneuver)
+    if labels.shape != (n,):
+        raise RegressionError(f"maneuver labels: expected shape ({n},), got {labels.shape}")
+    same = labels[1:] == labels[:-1]
+    if t is None:
+        breaks = np.ones(n - 1, bool)
+    else:
+        t = np.asarray(t, dtype=float)
+        if t.shape != (n,):
+            raise RegressionError(f"t: expected shape ({n},), got {t.shape}")
+        breaks = ~same
+        dt = np.diff(t)
+        for lab in np.unique(labels[:-1][same]):
+            steps = same & (labels[:-1] == lab)
+            positive = dt[steps & (dt > 0)]
+            step = float(np.median(positive)) if positive.size else 0.0
+            breaks |= steps & ((dt <= 0) | (dt > gap * step))
+    edges = np.concatenate([[0], np.flatnonzero(breaks) + 1, [n]])
+    return np.column_stack([edges[:-1], edges[1:]])
+
+
+def _spread(runs: np.ndarray, gap: int) -> tuple[np.ndarray, int]:
+    """Where each sample goes when the runs are laid end to end with ``gap`` zeros after each: indices (n,)
+    and the length of that layout.  A convolution or correlation of the layout reaching no further than
+    ``gap`` samples never mixes two runs."""
+    lengths = runs[:, 1] - runs[:, 0]
+    where = np.arange(int(lengths.sum())) + gap * np.repeat(np.arange(len(runs)), lengths)
+    return where, int(lengths.sum()) + gap * len(runs)
+
+
+def _autocovariances(E: np.ndarray, runs: np.ndarray, K: int) -> np.ndarray:
+    """``sum_runs sum_t E_t E_t+k / n`` per column of E (n, m), k = 0..K: (K + 1, m); pairs within a run only."""
+    where, size = _spread(runs, K)
+    nfft = sfft.next_fast_len(size + K, real=True)
+    padded = np.zeros((nfft, E.shape[1]))
+    padded[where] = E
+    f = sfft.rfft(padded, axis=0)
+    return sfft.irfft(f.real ** 2 + f.imag ** 2, nfft, axis=0)[:K + 1] / E.shape[0]
+
+
+def residual_autocorrelation(e: np.ndarray, runs: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+    """The residuals' autocorrelation rho_k, k = 0..K, pooled over the runs (pairs within a run only).
+
+    ``rho_k = sum_runs sum_t e_t e_{t+k} / sum e^2`` (the biased estimator, positive semi-definite); K is
+    the longest run's length less one, or ``max_lag`` if smaller.  ``rho`` is (1, 0, ...) where ``e`` is zero.
+    """
+    e = np.asarray(e, dtype=float)
+    K = int(np.max(runs[:, 1] - runs[:, 0])) - 1
+    K = K if max_lag is None else min(max_lag, K)
+    acov = _autocovariances(e[:, None], runs, K)[:, 0]
+    if not acov[0] > 0:
+        out = np.zeros(K + 1)
+        out[0] = 1.0
+        return out
+    return acov / acov[0]
+
+
+def correlation_time(rho: np.ndarray) -> float:
+    """The integrated correlation time ``tau = 1 + 2 sum_k rho_k`` [samples], at least 1.
+
+    The sum runs over Geyer's initial positive sequence (Geyer 1992, "Practical Markov chain Monte
+    Carlo"): the pair sums ``rho_2m + rho_2m+1`` up to the first that is not positive, made monotone
+    non-increasing.  This is the lag window of ``n_eff = n / tau``, chosen by the data.
+    """
+    return _initial_positive(rho)[0]
+
+
+def _initial_positive(rho: np.ndarray) -> tuple[float, bool]:
+    """:func:`correlation_time` and whether the positive sequence ended within ``rho``."""
+    K = rho.size // 2
+    if K == 0:
+        return 1.0, rho.size <= 1
+    pairs = rho[0:2 * K:2] + rho[1:2 * K:2]
+    ended = not np.all(pairs > 0)
+    stop = int(np.argmin(pairs > 0)) if ended else K
+    g = np.minimum.accumulate(pairs[:stop])
+    return float(max(-1.0 + 2.0 * g.sum(), 1.0)), ended
+
+
+@dataclass(frozen=True)
+class ResidualColour:
+    """The colour of a fit's residuals: correlation time ``tau`` [samples], ``n_eff`` = n / tau, the
+    Bartlett lag window ``lags`` [samples] of the standard errors, and the ``runs`` (k, 2)."""
+
+    tau: float
+    n_eff: float
+    lags: int
+    runs: np.ndarray
+
+
+def residual_colour(e: np.ndarray, runs: np.ndarray, lag_factor: float) -> ResidualColour:
+    """:func:`correlation_time` of the residuals ``e`` within ``runs`` and the lag window
+    ``ceil(lag_factor * tau)``, at most the longest run's length less one (module docstring)."""
+    longest = int(np.max(runs[:, 1] - runs[:, 0]))
+    K = min(63, longest - 1)
+    while True:  # lags enough to see the positive sequence end (the FFTs grow with the lags)
+        tau, ended = _initial_positive(residual_autocorrelation(e, runs, K))
+        if ended or K >= longest - 1:
+            break
+        K = min(4 * K + 3, longest - 1)
+    lags = int(min(math.ceil(lag_factor * tau), longest - 1))
+    return ResidualColour(tau, e.size / tau, max(lags, 0), runs)
+
+
+def _bartlett(U: np.ndarray, runs: np.ndarray, lags: int) -> np.ndarray:
+    """``W U`` with ``W_st = 1 - |s - t| / (lags + 1)`` for samples s, t of the same run within ``lags`` of
+    each other, else 0: the Bartlett kernel as two moving sums of ``lags + 1`` samples (cumulative sums),
+    O(n) per column.  ``U`` (n, m)."""
+    if lags == 0:
+        return U.copy()
+    out = np.empty_like(U)
+    w = lags + 1
+    zero = np.zeros((1, U.shape[1]))
+    for a, b in runs:
+        nr = b - a
+        c = np.concatenate([zero, np.cumsum(U[a:b], axis=0)])
+        j = np.arange(nr + lags)
+        v = c[np.minimum(j + 1, nr)] - c[np.maximum(j - lags, 0)]  # v_j = sum of u over s = j-lags..j
+        cv = np.concatenate([zero, np.cumsum(v, axis=0)])
+        out[a:b] = (cv[lags + 1:lags + 1 + nr] - cv[:nr]) / w  # sum of v over j = t..t+lags
+    return out
+
+
+def _toeplitz(U: np.ndarray, runs: np.ndarray, kernels: np.ndarray) -> np.ndarray:
+    """``T_j U_j`` for every column j of ``U`` (n, m), ``(T_j)_st = kernels[|s - t|, j]`` for samples s, t of
+    the same run within K = ``kernels.shape[0] - 1`` of each other, else 0: FFT convolutions over the runs
+    laid end to end with K zeros between them.  ``kernels`` (K + 1, m) or (K + 1, 1) for one for all."""
+    K = kernels.shape[0] - 1
+    if K == 0:
+        return U * kernels[0]
+    where, size = _spread(runs, K)
+    nfft = sfft.next_fast_len(size + 2 * K, real=True)
+    padded = np.zeros((nfft, U.shape[1]))
+    padded[where] = U
+    full = np.zeros((nfft, kernels.shape[1]))  # the symmetric kernel, lag 0 at index 0 (circular)
+    full[:K + 1] = kernels
+    full[nfft - K:] = kernels[:0:-1]
+    out = sfft.irfft(sfft.rfft(padded, axis=0) * sfft.rfft(full, axis=0), nfft, axis=0)
+    return out[where]
+
+
+def _colour_kernel(E: np.ndarray, runs: np.ndarray, lags: int) -> np.ndarray:
+    """The tapered residual autocovariance ``w_k R_e(k)``, k = 0..lags, per column of the residuals E (n, m):
+    ``R_e(k) = sum_runs sum_t e_t e_t+k / n`` (Morelli & Klein's estimate, pairs within a run only) times
+    the Bartlett weight ``w_k = 1 - k / (lags + 1)`` (so the covariance stays positive semi-definite)."""
+    lags = min(lags, int(np.max(runs[:, 1] - runs[:, 0])) - 1)
+    return _autocovariances(E, runs, lags) * (1.0 - np.arange(lags + 1) / (lags + 1))[:, None]
+
+
+def _variances(A: np.ndarray, E: np.ndarray, runs: np.ndarray, lags: int, method: str) -> np.ndarray:
+    """``sum_s,t A_s Omega_st A_t`` per column of ``A`` (n, m): the variance of each column's linear
+    statistic ``A^T y`` under the residual covariance ``Omega`` of ``method`` (:data:`COVARIANCES`) made
+    from the residuals E, (n,) for all columns or (n, m) one per column."""
+    E = E[:, None] if E.ndim == 1 else E
+    if method == "hac":
+        U = A * E
+        return np.einsum("ij,ij->j", U, _bartlett(U, runs, lags))
+    return np.einsum("ij,ij->j", A, _toeplitz(A, runs, _colour_kernel(E, runs, lags)))
+
+
+def _sandwich(X: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``(X^T X)^-1 M (X^T X)^-1 n / (n - p)``, symmetric, (X^T X)^-1 from the QR factor of X."""
+    n, p = X.shape
+    _, R = linalg.qr(X, mode="economic")
+    Rinv = linalg.solve_triangular(R, np.eye(p))
+    bread = Rinv @ Rinv.T
+    cov = bread @ (0.5 * (M + M.T)) @ bread * (n / (n - p) if n > p else float("nan"))
+    return 0.5 * (cov + cov.T)
+
+
+def colour_covariance(X: np.ndarray, e: np.ndarray, runs: np.ndarray, lags: int) -> np.ndarray:
+    """The colour-corrected parameter covariance of least squares on ``X`` (n, p) with residuals ``e`` (n,),
+    Morelli & Klein's form (Aircraft System Identification, ch. 5, colored residuals)::
+
+        cov = (X^T X)^-1 X^T R X (X^T X)^-1 n / (n - p),   R_st = w_|s-t| R_e(|s-t|)
+
+    for samples s, t of the same run (else 0), ``R_e(k) = sum e_t e_t+k / n`` over the pairs within runs
+    and the Bartlett taper ``w_k = 1 - k / (lags + 1)``, k <= lags.  With white residuals and ``lags`` 0
+    it is Eq. (39)'s ``s^2 (X^T X)^-1``.  For an intercept alone it equals statsmodels' HAC panel form
+    with the weights ``w_k * pairs(k) / n`` (the tests hold it there).
+    """
+    n, _ = X.shape
+    if e.shape != (n,):
+        raise RegressionError(f"residuals: expected shape ({n},), got {e.shape}")
+    return _sandwich(X, X.T @ _toeplitz(X, runs, _colour_kernel(e[:, None], runs, lags)))
+
+
+def hac_covariance(X: np.ndarray, e: np.ndarray, runs: np.ndarray, lags: int) -> np.ndarray:
+    """The Newey-West form of the colour-corrected covariance (Bartlett kernel, lag window ``lags``,
+    within each run), with the small-sample factor n / (n - p)::
+
+        cov = (X^T X)^-1 S (X^T X)^-1 n / (n - p),   S = sum_s,t x_s e_s w_|s-t| e_t x_t^T
+
+    Robust also to residuals whose variance or colour changes with the regressors, at the price of more
+    sampling noise than :func:`colour_covariance`.  Equal to statsmodels'
+    ``OLS(y, X).fit(cov_type='hac-panel', cov_kwds={'groups': run, 'maxlags': lags})``.
+    """
+    n, _ = X.shape
+    if e.shape != (n,):
+        raise RegressionError(f"residuals: expected shape ({n},), got {e.shape}")
+    U = X * e[:, None]
+    return _sandwich(X, U.T @ _bartlett(U, runs, lags))
+
+
+_COVARIANCE = {"morelli": colour_covariance, "hac": hac_covariance}
+
+
+# ---------------------------------------------------------------------------
+# stepwise regression
+
+
 def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = RegressionConfig(),
-             controls: tuple[str, ...] = ()) -> Fit:
-    """Forward-backward stepwise regression of ``data[coefficient]`` in one subspace (module docstring)."""
+             controls: tuple[str, ...] = (), maneuver=None) -> Fit:
+    """Forward-backward stepwise regression of ``data[coefficient]`` in one subspace (module docstring).
+
+    ``maneuver`` (n,) names each sample's maneuver (:attr:`ebm.subspaces.SubspaceSamples.maneuver`); with
+    ``data['t']`` it gives the runs of samples within which the residuals' colour is estimated, and the
+    folds of the 'cv' rule.  Without it the runs follow ``t`` alone and 'cv' falls back to 'effective';
+    without ``t`` the samples are taken as independent (:func:`sample_runs`).
+    """
     y = np.asarray(data[coefficient], dtype=float)
     n = y.size
+    if maneuver is not None and np.shape(maneuver) != (n,):
+        raise RegressionError(f"maneuver labels: expected shape ({n},), got {np.shape(maneuver)}")
     if n < config.min_samples:
         return Fit(coefficient, subspace, "too few samples", n,
                    message=f"{n} samples, at least {config.min_samples} needed")
@@ -311,7 +747,9 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
         return Fit(coefficient, subspace, "poorly excited", n,
                    message=f"{_excitation_report(quiet, config)}: too little excitation in the subspace to identify "
                            f"any derivative; fly a maneuver that moves {' and '.join(quiet)} here")
-    data, screened = _screen(data, coefficient, quiet, config)
+    data, screened, keep = _screen(data, coefficient, quiet, config)
+    if keep is not None and maneuver is not None:
+        maneuver = np.asarray(maneuver)[keep]
     y = np.asarray(data[coefficient], dtype=float)
     n = y.size
     if n < config.min_samples:
@@ -336,77 +774,45 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
         return Fit(coefficient, subspace, "ill-conditioned", n, condition=cond,
                    message=f"forced terms {', '.join(forced_names)} have condition number {cond:.3g} "
                            f"(limit {config.max_condition:g}): too little variation in the subspace")
-    # the search works on the Gram matrix of all columns (intercept, forced, candidates; scaled to unit
-    # norm): a subset's RSS and condition number then cost a small Cholesky factorisation, not a refit
-    everything = list(forced) + pool
-    A = design(everything, data)
-    scale = np.linalg.norm(A, axis=0)
-    As = A / scale
-    G = As.T @ As
-    b = As.T @ y
-    yy = float(y @ y)
-    col = {id(t): k + 1 for k, t in enumerate(everything)}
+    runs = sample_runs(n, data.get("t") if hasattr(data, "get") else None, maneuver)
+    notes = [screened] if screened else []
 
-    def fit_rss(terms):
-        idx = [0] + [col[id(t)] for t in terms]
-        Gs = G[np.ix_(idx, idx)]
-        ev = np.linalg.eigvalsh(Gs)
-        c = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
-        if c > config.max_condition:
-            return None, c
-        # LAPACK's positive-definite solve, as linalg.solve(assume_a="pos") does, without its checks: this
-        # runs tens of thousands of times per model (bitwise the same result, 20x less overhead)
-        _, beta, info = lapack.dposv(Gs, b[idx], lower=False)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"the Gram matrix of {', '.join(t.name for t in terms)} is not positive definite")
-        return max(yy - float(b[idx] @ beta), 0.0), c
+    def select(within):
+        """The selected terms, their design, OLS and the rule used, with maneuver offsets (``within``) or not."""
+        y_fit = y if within is None else within(y) + float(np.mean(y))
+        extra = 0 if within is None else within.groups - 1
+        search = _Search(forced, pool, data, y_fit, runs, config, within, extra)
+        rule, said = config.selection, []
+        folds = None
+        if rule == "cv":
+            folds = search.folds(maneuver)
+            if folds is None:
+                rule = "effective"
+                said.append("selection 'cv' needs samples from at least two maneuvers (each fitting the forced "
+                            "terms without the other): selected by 'effective' instead")
+        model = {"nominal": search.nominal, "effective": search.effective, "robust": lambda: search.effective(True),
+                 "pse": search.pse, "cv": lambda: search.cv(folds)}[rule]()
+        X = design(model, data, within)
+        return model, X, ols(X, y_fit, extra), y_fit, extra, rule, said
 
-    model = list(forced)
-    rss = fit_rss(model)[0]
-
-    for _ in range(4 * len(pool) + 4):
-        changed = False
-        # forward
-        best = None
-        if len(model) < config.max_terms and n >= config.samples_per_parameter * (len(model) + 2):
-            for t in pool:
-                if t in model:
-                    continue
-                new_rss, _ = fit_rss(model + [t])
-                if new_rss is None:
-                    continue
-                dof = n - (len(model) + 2)
-                F = (rss - new_rss) / (new_rss / dof) if new_rss > 0 and dof > 0 else 0.0
-                if best is None or F > best[0]:
-                    best = (F, t, new_rss)
-        if best is not None and best[0] > config.f_enter:
-            model.append(best[1])
-            rss = best[2]
-            changed = True
-        # backward
-        worst = None
-        for t in model:
-            if t in forced:
-                continue
-            reduced = [u for u in model if u is not t]
-            new_rss, _ = fit_rss(reduced)
-            dof = n - (len(model) + 1)
-            F = (new_rss - rss) / (rss / dof) if rss > 0 and dof > 0 else np.inf
-            if worst is None or F < worst[0]:
-                worst = (F, t, new_rss)
-        if worst is not None and worst[0] < config.f_remove:
-            model.remove(worst[1])
-            rss = worst[2]
-            changed = True
-        if not changed:
-            break
-    res = ols(design(model, data), y)
+    within = (_Within(maneuver) if config.maneuver_offsets and maneuver is not None
+              and len(set(np.asarray(maneuver).tolist())) >= 2 else None)
+    model, X, res, y_fit, extra, rule, said = select(within)
+    notes.extend(said)
+    colour = residual_colour(y_fit - X @ res.params, runs, config.lag_factor)
+    dof_factor = np.sqrt((n - X.shape[1]) / (n - X.shape[1] - extra)) if n - X.shape[1] - extra > 0 else np.inf
+    se = dof_factor * np.sqrt(np.diag(_COVARIANCE[config.covariance](X, y_fit - X @ res.params, runs, colour.lags)))
+    if within is not None:
+        off = within.means(y - X @ res.params)  # the terms' residual still holds each maneuver's offset
+        notes.append(f"{within.groups} maneuvers, each with an offset of its own (a trim, configuration or thrust "
+                     f"difference the terms do not describe): RMS {float(np.sqrt(np.mean(off ** 2))):.3g}, largest "
+                     f"{float(np.max(np.abs(off))):.3g}; the derivatives come from the variation within each maneuver")
     terms = tuple(
-        TermFit(t, float(res.params[k + 1]), float(res.bse[k + 1]),
-                float((res.params[k + 1] / res.bse[k + 1]) ** 2) if res.bse[k + 1] > 0 else float("inf"))
+        TermFit(t, float(res.params[k + 1]), float(se[k + 1]),
+                float((res.params[k + 1] / se[k + 1]) ** 2) if se[k + 1] > 0 else float("inf"), float(res.bse[k + 1]))
         for k, t in enumerate(model)
     )
-    lack, notes = float("nan"), [screened] if screened else []
+    lack = float("nan")
     if quiet:
         notes.append(f"{_excitation_report(quiet, config)}: {' and '.join(quiet)} left out of this fit, "
                      f"with every term containing {'them' if len(quiet) > 1 else 'it'}")
@@ -420,8 +826,337 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                            f"{sigma_rms:.3g} (limit {config.max_lack_of_fit:g}); the coefficient varies within the "
                            f"subspace more than the selected terms describe, so its derivatives here are averages "
                            f"over the samples, not local slopes")
-    return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(res.bse[0]), terms,
-               res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit)
+    return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(se[0]), terms,
+               res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit, float(res.bse[0]),
+               rule, len(runs), colour.tau, colour.n_eff, colour.lags)
+
+
+def _f_quantile(q: float, dof: float) -> float:
+    """The q quantile of F(1, dof); infinite where dof < 1 (no evidence can be enough)."""
+    return float(special.fdtri(1.0, dof, q)) if dof >= 1 else float("inf")
+
+
+class _Within:
+    """The within-maneuver transformation of a subspace's columns: each minus its mean over the samples of
+    its maneuver (``groups`` maneuvers)."""
+
+    def __init__(self, labels):
+        self.index = np.unique(np.asarray(labels), return_inverse=True)[1]
+        self.groups = int(self.index.max()) + 1
+        self.count = np.bincount(self.index, minlength=self.groups).astype(float)
+
+    def __call__(self, col: np.ndarray) -> np.ndarray:
+        col = np.asarray(col, dtype=float)
+        if col.ndim == 1:
+            return col - (np.bincount(self.index, col, self.groups) / self.count)[self.index]
+        return np.column_stack([self(c) for c in col.T]) if col.shape[1] else col
+
+    def means(self, col: np.ndarray) -> np.ndarray:
+        """The mean of ``col`` over each maneuver's samples, shape (groups,)."""
+        return np.bincount(self.index, np.asarray(col, dtype=float), self.groups) / self.count
+
+
+class _Search:
+    """The structure search of one fit, on the Gram matrix of all columns (intercept, forced, candidates;
+    scaled to unit norm): a subset's RSS and condition number cost a small Cholesky factorisation, not a
+    refit.  One method per rule of :data:`SELECTIONS`, each returning the selected terms.  With maneuver
+    offsets (``within``) the columns are the within-maneuver ones and ``extra`` the offsets' degrees of
+    freedom, which every test takes off."""
+
+    def __init__(self, forced, pool, data, y, runs, config: RegressionConfig, within=None, extra: int = 0):
+        self.forced, self.pool, self.y, self.runs, self.config = list(forced), list(pool), y, runs, config
+        self.n = y.size - extra  # the samples' degrees of freedom left after the offsets
+        self.extra = extra
+        everything = self.forced + self.pool
+        A = design(everything, data, within)
+        self.As = A / np.linalg.norm(A, axis=0)
+        self.G = self.As.T @ self.As
+        self.b = self.As.T @ y
+        self.yy = float(y @ y)
+        self.col = {id(t): k + 1 for k, t in enumerate(everything)}
+        self._rss: dict[tuple[int, ...], tuple] = {}
+
+    def idx(self, terms) -> list[int]:
+        return [0] + [self.col[id(t)] for t in terms]
+
+    def rss(self, terms):
+        """(RSS, condition number) of the fit on ``terms``; RSS None where the condition is above the limit
+        (kept: the searches ask for the same subsets again)."""
+        idx = self.idx(terms)
+        key = tuple(idx)
+        if key in self._rss:
+            return self._rss[key]
+        self._rss[key] = got = self._solve(idx, terms)
+        return got
+
+    def _solve(self, idx, terms):
+        Gs = self.G[np.ix_(idx, idx)]
+        ev = np.linalg.eigvalsh(Gs)
+        c = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
+        if c > self.config.max_condition:
+            return None, c
+        # LAPACK's positive-definite solve, as linalg.solve(assume_a="pos") does, without its checks: this
+        # runs tens of thousands of times per model (bitwise the same result, 20x less overhead)
+        _, beta, info = lapack.dposv(Gs, self.b[idx], lower=False)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the Gram matrix of {', '.join(t.name for t in terms)} is not positive definite")
+        return max(self.yy - float(self.b[idx] @ beta), 0.0), c
+
+    def room(self, model) -> bool:
+        """Whether one more term is allowed: ``max_terms`` and ``samples_per_parameter``."""
+        return len(model) < self.config.max_terms and self.n >= self.config.samples_per_parameter * (len(model) + 2)
+
+    def admissible(self, model) -> list:
+        """The candidates not in ``model`` that keep the design within the condition limit."""
+        inside = {id(t) for t in model}
+        return [t for t in self.pool if id(t) not in inside and self.rss(model + [t])[0] is not None]
+
+    def fit(self, terms):
+        """The fit on ``terms`` from the Gram matrix: the Cholesky factor of its block, the parameters on the
+        scaled columns and the residual (n,)."""
+        idx = self.idx(terms)
+        chol = linalg.cho_factor(self.G[np.ix_(idx, idx)])
+        theta = linalg.cho_solve(chol, self.b[idx])
+        return chol, theta, self.y - self.As[:, idx] @ theta
+
+    # --- nominal: partial F against fixed thresholds ---------------------------
+
+    def nominal(self):
+        cfg, n = self.config, self.n
+        model = list(self.forced)
+        rss = self.rss(model)[0]
+        for _ in range(4 * len(self.pool) + 4):
+            changed = False
+            best = None
+            if self.room(model):
+                for t in self.pool:
+                    if t in model:
+                        continue
+                    new_rss, _ = self.rss(model + [t])
+                    if new_rss is None:
+                        continue
+                    dof = n - (len(model) + 2)
+                    F = (rss - new_rss) / (new_rss / dof) if new_rss > 0 and dof > 0 else 0.0
+                    if best is None or F > best[0]:
+                        best = (F, t, new_rss)
+            if best is not None and best[0] > cfg.f_enter:
+                model.append(best[1])
+                rss = best[2]
+                changed = True
+            worst = None
+            for t in model:
+                if t in self.forced:
+                    continue
+                new_rss, _ = self.rss([u for u in model if u is not t])
+                dof = n - (len(model) + 1)
+                F = (new_rss - rss) / (rss / dof) if rss > 0 and dof > 0 else np.inf
+                if worst is None or F < worst[0]:
+                    worst = (F, t, new_rss)
+            if worst is not None and worst[0] < cfg.f_remove:
+                model.remove(worst[1])
+                rss = worst[2]
+                changed = True
+            if not changed:
+                break
+        return model
+
+    # --- effective: colour-corrected partial F at a stated significance ----------
+
+    def reference(self):
+        """The model whose residuals first stand for the noise: grown from the forced terms by the
+        candidate that lowers the RSS most while ``room`` allows and the design stays within the
+        condition limit (the richest description the sample count allows)."""
+        model = list(self.forced)
+        while self.room(model):
+            best = None
+            for t in self.pool:
+                if t not in model:
+                    r = self.rss(model + [t])[0]
+                    if r is not None and (best is None or r < best[0]):
+                        best = (r, t)
+            if best is None:
+                break
+            model.append(best[1])
+        return model
+
+    def shape(self, terms, robust: bool = False) -> tuple[np.ndarray, np.ndarray | None, ResidualColour]:
+        """The noise the 'effective' tests assume, from the residuals e of ``terms``: their tapered
+        autocorrelation ``w_k rho_k`` (K + 1, 1) within runs, for 'robust' their squares relative to their
+        mean ``e^2 / mean(e^2)`` (n,) (else None), and their colour."""
+        e = self.fit(terms)[2]
+        colour = residual_colour(e, self.runs, self.config.lag_factor)
+        rho = residual_autocorrelation(e, self.runs, colour.lags)
+        spread = (e ** 2 / np.mean(e ** 2) if np.any(e) else np.ones_like(e)) if robust else None
+        return (rho * (1.0 - np.arange(rho.size) / (colour.lags + 1)))[:, None], spread, colour
+
+    def effective(self, robust: bool = False):
+        """The 'effective' ('robust') search to a fixed point of its noise: searched with the noise of the
+        reference model's residuals, then again with that of the selected model's, until the selection
+        repeats (at most four times)."""
+        basis, tried = self.reference(), []
+        for _ in range(4):
+            model = self.effective_search(*self.shape(basis, robust))
+            key = {id(t) for t in model}
+            if key == {id(t) for t in basis} or key in tried:
+                break
+            tried.append(key)
+            basis = model
+        return model
+
+    def term_f(self, A, theta, s2, shape, spread=None) -> np.ndarray:
+        """The partial F of the linear statistics ``theta = A^T y`` (A (n, m)) with each one's effective sample
+        count: ``theta^2 / (s^2 a^T P a)``, ``P`` the tapered residual autocorrelation within runs
+        (``shape``); with white residuals the nominal ``theta^2 / (s^2 a^T a)``.  With the residuals'
+        relative squares ``d`` (``spread``, the 'robust' rule) ``theta^2 / (s^2 sum_t a_t^2 d_t  a^T P a /
+        a^T a)``: White's heteroscedastic variance times the colour's inflation."""
+        aPa = np.einsum("ij,ij->j", A, _toeplitz(A, self.runs, shape))
+        if spread is None:
+            return theta ** 2 / (s2 * aPa)
+        return theta ** 2 / (s2 * np.einsum("ij,ij,i->j", A, A, spread) * aPa / np.einsum("ij,ij->j", A, A))
+
+    def effective_search(self, shape, spread, colour: ResidualColour):
+        """Forward-backward with each term's partial F from its effective sample count (:meth:`term_f`),
+        against the F(1, n_eff - p) quantiles at ``1 - alpha_enter / m`` and ``1 - alpha_remove / m`` (m the
+        candidates out of the model, counting the one tested: Bonferroni)."""
+        cfg, n = self.config, self.n
+        model, forced = list(self.forced), {id(t) for t in self.forced}
+        for _ in range(4 * len(self.pool) + 4):
+            changed = False
+            chol, theta, e0 = self.fit(model)
+            idx = self.idx(model)
+            p = len(model) + 1
+            out = len(self.pool) - (p - 1 - len(self.forced))
+            cands = self.admissible(model) if self.room(model) else []
+            if cands:
+                cidx = [self.col[id(t)] for t in cands]
+                # the candidates orthogonalised against the model (Frisch-Waugh): c - X (X^T X)^-1 X^T c
+                Ct = self.As[:, cidx] - self.As[:, idx] @ linalg.cho_solve(chol, self.G[np.ix_(idx, cidx)])
+                cc = np.einsum("ij,ij->j", Ct, Ct)
+                th = (Ct.T @ e0) / cc
+                F = self.term_f(Ct / cc, th, (float(e0 @ e0) - th ** 2 * cc) / (n - p - 1), shape, spread)
+                k = int(np.argmax(F))
+                if F[k] > _f_quantile(1.0 - cfg.alpha_enter / out, colour.n_eff - (p + 1) - self.extra):
+                    model.append(cands[k])
+                    chol, theta, e0 = self.fit(model)
+                    idx = self.idx(model)
+                    p += 1
+                    changed = True
+            free = [k for k, t in enumerate(model) if id(t) not in forced]
+            if free:
+                A = self.As[:, idx] @ linalg.cho_solve(chol, np.eye(p))  # (n, p): the rows of (X^T X)^-1 X^T
+                F = self.term_f(A, theta, float(e0 @ e0) / (n - p), shape, spread)[1:]
+                k = min(free, key=lambda j: F[j])
+                m = len(self.pool) - len(free) + 1
+                if F[k] < _f_quantile(1.0 - cfg.alpha_remove / m, colour.n_eff - p - self.extra):
+                    model.pop(k)
+                    changed = True
+            if not changed:
+                break
+        return model
+
+    # --- pse: Morelli's predicted squared error, colour corrected ---------------
+
+    def pse(self):
+        """Minimise ``PSE = RSS / n + sigma_max^2 p / n_eff`` (Morelli & Klein, ch. 5), ``sigma_max^2`` the
+        variance of y about its mean, ``p`` the parameters with the intercept and ``n_eff`` that of the
+        reference model's residuals (:meth:`reference`): a term must lower the mean squared residual by
+        more than ``sigma_max^2 / n_eff``."""
+        n = self.n
+        penalty = float(np.var(self.y)) / self.shape(self.reference())[2].n_eff
+        model = list(self.forced)
+        rss = self.rss(model)[0]
+        for _ in range(4 * len(self.pool) + 4):
+            changed = False
+            best = None
+            if self.room(model):
+                for t in self.pool:
+                    if t not in model:
+                        new_rss, _ = self.rss(model + [t])
+                        if new_rss is not None and (best is None or new_rss < best[0]):
+                            best = (new_rss, t)
+            if best is not None and (rss - best[0]) / n > penalty:
+                model.append(best[1])
+                rss = best[0]
+                changed = True
+            worst = None
+            for t in model:
+                if t not in self.forced:
+                    new_rss, _ = self.rss([u for u in model if u is not t])
+                    if worst is None or new_rss < worst[0]:
+                        worst = (new_rss, t)
+            if worst is not None and (worst[0] - rss) / n < penalty:
+                model.remove(worst[1])
+                rss = worst[0]
+                changed = True
+            if not changed:
+                break
+        return model
+
+    # --- cv: leave-one-maneuver-out prediction error ----------------------------
+
+    def folds(self, maneuver):
+        """Per maneuver its Gram matrix, right-hand side and y^T y, for the maneuvers whose removal leaves
+        the forced terms well conditioned; None where fewer than two are left."""
+        if maneuver is None:
+            return None
+        labels = np.asarray(maneuver)
+        out = []
+        idx = self.idx(self.forced)
+        for lab in np.unique(labels):
+            sel = labels == lab
+            Am = self.As[sel]
+            fold = (Am.T @ Am, Am.T @ self.y[sel], float(self.y[sel] @ self.y[sel]))
+            Gt = self.G[np.ix_(idx, idx)] - fold[0][np.ix_(idx, idx)]
+            ev = np.linalg.eigvalsh(Gt)
+            if ev[0] > 0 and np.sqrt(ev[-1] / ev[0]) <= self.config.max_condition:
+                out.append(fold)
+        return out if len(out) >= 2 else None
+
+    def cv_error(self, terms, folds) -> float:
+        """The sum over the folds of the squared error predicting a maneuver from the others (inf where a
+        fold's design is ill-conditioned without that maneuver)."""
+        idx = self.idx(terms)
+        ix = np.ix_(idx, idx)
+        total = 0.0
+        for Gm, bm, yym in folds:
+            Gt = self.G[ix] - Gm[ix]
+            ev = np.linalg.eigvalsh(Gt)
+            if ev[0] <= 0 or np.sqrt(ev[-1] / ev[0]) > self.config.max_condition:
+                return float("inf")
+            _, beta, info = lapack.dposv(Gt, self.b[idx] - bm[idx], lower=False)
+            if info != 0:
+                return float("inf")
+            total += yym - 2.0 * float(beta @ bm[idx]) + float(beta @ Gm[ix] @ beta)
+        return total
+
+    def cv(self, folds):
+        model = list(self.forced)
+        err = self.cv_error(model, folds)
+        for _ in range(4 * len(self.pool) + 4):
+            changed = False
+            best = None
+            if self.room(model):
+                for t in self.admissible(model):
+                    e = self.cv_error(model + [t], folds)
+                    if best is None or e < best[0]:
+                        best = (e, t)
+            if best is not None and best[0] < err:
+                model.append(best[1])
+                err = best[0]
+                changed = True
+            worst = None
+            for t in model:
+                if t not in self.forced:
+                    e = self.cv_error([u for u in model if u is not t], folds)
+                    if worst is None or e < worst[0]:
+                        worst = (e, t)
+            if worst is not None and worst[0] < err:
+                model.remove(worst[1])
+                err = worst[0]
+                changed = True
+            if not changed:
+                break
+        return model
 
 
 def primary_variable(coefficient: str) -> str:
@@ -461,22 +1196,23 @@ def _unexcited(data, config: RegressionConfig) -> dict[str, tuple[float, float]]
 
 def _screen(data, coefficient: str, quiet, config: RegressionConfig):
     """``data`` without the samples whose own sigma of the coefficient's primary variable is above the
-    subspace's spread of it over ``min_excitation`` (module docstring), and what was left out (or '')."""
+    subspace's spread of it over ``min_excitation`` (module docstring), what was left out (or '') and the
+    mask of the samples kept (None where all are)."""
     name = primary_variable(coefficient)
     if name in quiet or name not in config.forced or config.min_excitation <= 0:
-        return data, ""
+        return data, "", None
     got = _weighted_spread(data, name)
     if got is None:
-        return data, ""
+        return data, "", None
     limit = got[0] / config.min_excitation
     out = np.asarray(data[f"sigma_{name}"], dtype=float) > limit
     if not out.any():
-        return data, ""
+        return data, "", None
     keep = ~out
     return ({k: np.asarray(v)[keep] for k, v in data.items()},
             f"{int(out.sum())} of {out.size} samples left out: their {name} is uncertain by more than "
             f"{_amount(name, limit)} (the subspace's spread of {name}, {_amount(name, got[0])}, over "
-            f"{config.min_excitation:g})")
+            f"{config.min_excitation:g})", keep)
 
 
 def _excitation_report(quiet: dict[str, tuple[float, float]], config: RegressionConfig) -> str:

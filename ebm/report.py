@@ -50,9 +50,9 @@ def theil_colour(u) -> str:
 
 
 def report_facts(result, coefficients: dict, validation: dict, diagnosis: dict | None,
-                 figures: dict[str, bytes]) -> dict:
-    """Everything the page shows, as plain values: ``result`` a RunResult; ``coefficients``, ``validation``
-    and ``diagnosis`` the results folder's tables (``diagnosis`` None when the run was not diagnosed);
+                 figures: dict[str, bytes], noise: dict | None = None) -> dict:
+    """Everything the page shows, as plain values: ``result`` a RunResult; ``coefficients``, ``validation``,
+    ``diagnosis`` and ``noise`` the results folder's tables (``diagnosis`` None when the run was not diagnosed);
     ``figures`` {stem: PNG bytes} (the paper's and the diagnosis' figures)."""
     ac = result.aircraft
     roles = {}
@@ -115,10 +115,46 @@ def report_facts(result, coefficients: dict, validation: dict, diagnosis: dict |
         "subspaces": subspaces,
         "validation": validation, "channels": channels, "channel_units": _CHANNEL_UNITS,
         "diagnosis": diagnosis, "findings": findings,
+        "noise": _noise_rows(noise),
         "fits_made": sum(1 for e in coefficients["subspaces"] for f in e["coefficients"].values()
                          if f["status"] == "fitted"),
         "fits_total": sum(len(e["coefficients"]) for e in coefficients["subspaces"]),
     }
+
+
+#: SI units shown on the page in the units a flight-test engineer reads: (factor, unit)
+_SHOWN = {"rad": (180 / math.pi, "deg"), "rad/s": (180 / math.pi, "deg/s"), "rad/s^2": (180 / math.pi, "deg/s^2"),
+          "-": (100.0, "%")}
+
+
+def _shown(value, unit: str) -> tuple[float | None, str]:
+    factor, shown = _SHOWN.get(unit, (1.0, unit))
+    return (None if value is None else float(value) * factor), shown
+
+
+def _noise_rows(noise: dict | None) -> list[dict]:
+    """The noise section's rows: per maneuver, each channel's sigma (display units; estimated ones marked),
+    the bandwidth factors of the force and moment processes, the likelihood gain, and the calibrations."""
+    rows = []
+    for m in (noise or {}).get("maneuvers", []):
+        chans = []
+        for c, ch in m["channels"].items():
+            v, unit = _shown(ch["sigma"], ch["unit"])
+            v0, _ = _shown(ch.get("sigma_start"), ch["unit"])
+            chans.append({"channel": c, "sigma": v, "start": v0, "unit": unit, "estimated": ch["estimated"]})
+        cals = []
+        for name, c in m["calibrations"].items():
+            v, unit = _shown(c["value"], c["unit"])
+            s_, _ = _shown(c["sigma"], c["unit"])
+            cals.append({"name": name, "value": v, "sigma": s_, "unit": unit, "separable": c["separable"]})
+        gain = None
+        if m.get("estimated"):
+            gain = m["nll_start"] - m["nll_final"]
+        rows.append({"maneuver": m["maneuver"], "estimated": m["estimated"], "channels": chans,
+                     "process": {g: p["bandwidth_ratio"] for g, p in m.get("process", {}).items()},
+                     "gain": gain, "message": m.get("message", ""), "calibrations": cals,
+                     "excursions": m["excursions"]})
+    return rows
 
 
 def _num(x, digits: int = 4) -> str:

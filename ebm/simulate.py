@@ -28,7 +28,7 @@ import numpy as np
 from . import dynamics, measurements
 from .aircraft import Aircraft
 from .atmosphere import density
-from .coefficients import COEFFICIENTS
+from .coefficients import COEFFICIENTS, engine_load_history
 from .frames import quat_from_euler, quat_normalize
 from .model import AeroModel
 
@@ -49,8 +49,10 @@ class Simulation:
     message: str
 
 
-def _with_model_forces(model: AeroModel, aircraft: Aircraft, S, x_base, xk, control_values, alpha_dot) -> np.ndarray:
-    """``x_base`` with the kinematic states ``xk`` and X..N from the model there (controls [rad], alpha_dot [rad/s])."""
+def _with_model_forces(model: AeroModel, aircraft: Aircraft, S, x_base, xk, control_values, alpha_dot,
+                       loads=None) -> np.ndarray:
+    """``x_base`` with the kinematic states ``xk`` and X..N from the model there (controls [rad], alpha_dot [rad/s];
+    ``loads`` (6,) the engines' force [N] and moment about the centre of mass [N m], added)."""
     b, c_ = aircraft.span, aircraft.chord
     x = x_base.copy()  # calibrations (random constants) carried through
     x[0:S.ZPOS + 1] = xk
@@ -64,7 +66,7 @@ def _with_model_forces(model: AeroModel, aircraft: Aircraft, S, x_base, xk, cont
     pts.update(control_values)
     C = model.evaluate_one({k: float(v_) for k, v_ in pts.items()})
     coeffs = np.array([C[k] for k in COEFFICIENTS])
-    x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft)
+    x[S.FM] = dynamics.specific_forces_moments(coeffs, 0.5 * rho * V * V, aircraft, loads)
     x[S.GM.start:S.GM.stop][1::3] = 0.0  # the derivative states play no part here
     x[S.GM.start:S.GM.stop][2::3] = 0.0
     return x
@@ -135,7 +137,7 @@ def left_envelope(at: float) -> str:
 
 
 def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=None, layout=None,
-              substeps: int = 2, reference: bool = False) -> tuple[np.ndarray, float | None, str]:
+              substeps: int = 2, reference: bool = False, loads=None) -> tuple[np.ndarray, float | None, str]:
     """Fly ``model`` from state ``x0`` through the sample times ``t`` [s] with the given control histories.
 
     Parameters
@@ -148,6 +150,9 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
         Control histories [rad] sampled at ``control_t`` (default ``t``), linear between samples.
     substeps : int
         Fourth-order Runge-Kutta steps per interval of ``t``.
+    loads : ndarray, shape (len(control_t), 6), optional
+        The engines' force [N] and moment about the centre of mass [N m] at ``control_t``
+        (:func:`ebm.coefficients.engine_load_history`), linear between samples, added to the model's.
 
     Returns
     -------
@@ -173,7 +178,8 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
     if not reference:
         from .fastsim import fly_compiled
 
-        return fly_compiled(model, aircraft, x0, t, controls, control_t=control_t, layout=layout, substeps=substeps)
+        return fly_compiled(model, aircraft, x0, t, controls, control_t=control_t, layout=layout, substeps=substeps,
+                            loads=loads)
     S = aircraft.layout if layout is None else layout
     params = dynamics.DynamicsParams.from_aircraft(aircraft, S)
     t = np.asarray(t, dtype=float)
@@ -182,10 +188,13 @@ def fly_model(model: AeroModel, aircraft: Aircraft, x0, t, controls, control_t=N
     x_base = np.asarray(x0, dtype=float)
     kin = slice(0, S.ZPOS + 1)
 
+    load_hist = None if loads is None else np.asarray(loads, dtype=float)
+
     def full_state(xk, tk, alpha_dot):
         """The estimation-layout state with X..N from the model at (xk, tk)."""
+        at = None if load_hist is None else np.array([np.interp(tk, tc, load_hist[:, j]) for j in range(6)])
         return _with_model_forces(model, aircraft, S, x_base, xk,
-                                  {k: float(np.interp(tk, tc, v_)) for k, v_ in ctrl.items()}, alpha_dot)
+                                  {k: float(np.interp(tk, tc, v_)) for k, v_ in ctrl.items()}, alpha_dot, at)
 
     uses_alpha_dot = "alpha_dot_hat" in model.variables
 
@@ -244,7 +253,7 @@ def simulate_model(model: AeroModel, aircraft: Aircraft, sh, substeps: int = 2, 
     t = sh.t
     N = t.size
     xs, stopped, message = fly_model(model, aircraft, sh.x[0], t, controls, control_t=m.t, layout=S, substeps=substeps,
-                                     reference=reference)
+                                     reference=reference, loads=engine_load_history(m, aircraft))
     good = np.isfinite(xs).all(axis=1)
     y = np.full((N, mm.n), np.nan)
     if good.any():

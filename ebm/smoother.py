@@ -42,7 +42,7 @@ class SmootherResult:
 
     The compiled smoother (:mod:`ebm.fastfilter`) keeps only the diagonal: ``P`` is None and
     ``variance`` (N, n) holds diag P; it also computes the noise statistics of :mod:`ebm.noise`,
-    ``measurement_variance`` (N, m) and ``gm_statistic`` (N, 6).  The reference
+    ``measurement_variance`` (N, m), ``gm_statistic`` (N, 6) and ``walk_statistic`` (N, n).  The reference
     (:func:`mbf_smoother` with ``adjoints=True``) keeps instead the adjoint variables after each
     sample's update, ``lam_prior`` (N, n) and ``Lam_prior`` (N, n, n): lambda_k(-) and Lambda_k(-),
     from which :mod:`ebm.noise` computes the same statistics.
@@ -54,6 +54,7 @@ class SmootherResult:
     variance: np.ndarray | None = None
     measurement_variance: np.ndarray | None = None
     gm_statistic: np.ndarray | None = None
+    walk_statistic: np.ndarray | None = None
     lam_prior: np.ndarray | None = None
     Lam_prior: np.ndarray | None = None
 

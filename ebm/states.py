@@ -39,7 +39,8 @@ PAPER_VANES: tuple[str, ...] = ("alpha_r", "alpha_l", "beta_r")
 #: fraction.  Not among them:
 #:
 #: * an altimeter's or a heading's bias: nothing else measures altitude or heading, so the data could never
-#:   tell it from the state;
+#:   tell it from the state (the slowly varying errors of a static-pressure altitude are the altitude
+#:   state's model noise, whose density the noise estimation sets: :data:`ebm.noise.WALK_STATES`);
 #: * the scale factors of the accelerometers, angular accelerometers and rate gyros: what they measure is a
 #:   Gauss-Markov force or a rate driven by one, free from sample to sample, so the product
 #:   ``(1 + scale) X`` gives the extended filter information on the scale that the data do not hold (the

@@ -69,6 +69,7 @@ SI_UNIT: dict[str, str] = {
     "pressure": "Pa",
     "temperature": "K",
     "frequency": "Hz",
+    "density": "kg/m^3",
     "dimensionless": "-",
 }
 
@@ -106,6 +107,8 @@ _TABLE: tuple[Unit, ...] = (
     Unit("kPa", "pressure", 1e3),
     Unit("K", "temperature", 1.0),
     Unit("Hz", "frequency", 1.0),
+    Unit("kg/m^3", "density", 1.0),
+    Unit("slug/ft^3", "density", SLUG / FT**3),
     Unit("-", "dimensionless", 1.0),
     Unit("1", "dimensionless", 1.0),
     Unit("%", "dimensionless", 0.01),

@@ -92,9 +92,12 @@ def model_rows(model: ModelRow, result) -> list[tuple[FitRow, list[TermRow]]]:
                          beta_hi_deg=sub["beta_deg"][1], coefficient=coef, status=f["status"], samples=f["samples"],
                          mean=_num(f["mean"]), mean_se=_num(f["mean_se"]), r2=_num(f["r2"]), s2=_num(f["s2"]),
                          condition=_num(f["condition"]), lack_of_fit=_num(f["lack_of_fit"]),
-                         adequate=bool(f["adequate"]), message=f["message"])
+                         adequate=bool(f["adequate"]), message=f["message"],
+                         mean_se_nominal=_num(f["mean_se_nominal"]), selection=f["selection"], runs=int(f["runs"]),
+                         tau=_num(f["tau"]), n_eff=_num(f["n_eff"]), lags=int(f["lags"]))
             terms = [TermRow(position=k, term=t["term"], value=float(t["value"]), se=float(t["se"]),
-                             partial_f=_num(t["partial_f"]), regressor_means=dumps(t["regressor_means"]))
+                             partial_f=_num(t["partial_f"]), regressor_means=dumps(t["regressor_means"]),
+                             se_nominal=_num(t["se_nominal"]))
                      for k, t in enumerate(f["terms"])]
             fits.append((row, terms))
     return fits
@@ -113,8 +116,10 @@ def fit_public(row: FitRow) -> dict:
         "status": row.status, "samples": row.samples, "message": row.message, "mean": row.mean,
         "mean_se": row.mean_se, "r2": row.r2, "s2": row.s2, "condition": row.condition,
         "lack_of_fit": row.lack_of_fit, "adequate": row.adequate,
+        "mean_se_nominal": row.mean_se_nominal, "selection": row.selection, "runs": row.runs, "tau": row.tau,
+        "n_eff": row.n_eff, "lags": row.lags,
         "terms": [{"term": t.term, "value": t.value, "se": t.se, "partial_f": t.partial_f,
-                   "regressor_means": json.loads(t.regressor_means)} for t in row.terms],
+                   "regressor_means": json.loads(t.regressor_means), "se_nominal": t.se_nominal} for t in row.terms],
     }
 
 

@@ -144,11 +144,19 @@ class FitRow(Base):
     lack_of_fit: Mapped[float | None] = mapped_column(Float, nullable=True)
     adequate: Mapped[bool] = mapped_column(Boolean)
     message: Mapped[str] = mapped_column(Text, default="")
+    # the structure-selection rule and the residual colour behind the corrected standard errors (0004)
+    mean_se_nominal: Mapped[float | None] = mapped_column(Float, nullable=True)
+    selection: Mapped[str] = mapped_column(String(16), default="nominal", server_default="nominal")
+    runs: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    tau: Mapped[float | None] = mapped_column(Float, nullable=True)
+    n_eff: Mapped[float | None] = mapped_column(Float, nullable=True)
+    lags: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     terms: Mapped[list["TermRow"]] = relationship(order_by="TermRow.position", viewonly=True)
 
 
 class TermRow(Base):
-    """A selected term of a fit: value, standard error (Eq. 39), partial F."""
+    """A selected term of a fit: value, standard error (corrected for the residuals' colour), partial F, and the
+    nominal standard error of Eq. (39)."""
 
     __tablename__ = "fit_terms"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -159,6 +167,7 @@ class TermRow(Base):
     se: Mapped[float] = mapped_column(Float)
     partial_f: Mapped[float | None] = mapped_column(Float, nullable=True)
     regressor_means: Mapped[str] = mapped_column(Text, default="{}")  # JSON {factor: subspace mean}
+    se_nominal: Mapped[float | None] = mapped_column(Float, nullable=True)  # Eq. (39)'s, samples independent (0004)
 
 
 class Job(Base):

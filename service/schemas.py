@@ -1,9 +1,11 @@
 """Request and response bodies (pydantic v2): ``XCreate`` what a client sends, ``XPublic`` what it gets."""
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ebm.regression import RegressionConfig
+from ebm.regression import SELECTIONS, RegressionConfig
 
 from .auth import TEAM_PATTERN
 
@@ -25,8 +27,15 @@ class ModelOptions(BaseModel):
     """Stepwise-regression settings (ebm.regression's defaults)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    f_enter: float = Field(default=_RC.f_enter, gt=0, description="partial F a candidate needs to enter")
-    f_remove: float = Field(default=_RC.f_remove, gt=0, description="partial F below which a term leaves")
+    selection: Literal["nominal", "effective", "robust", "pse", "cv"] = Field(
+        default=_RC.selection, description="the rule that admits a term into a subspace's fit: "
+                                           + "; ".join(f"{k}: {v}" for k, v in SELECTIONS.items()))
+    maneuver_offsets: bool = Field(
+        default=_RC.maneuver_offsets, description="give every maneuver of a subspace an offset of its own, so that the "
+                                                  "derivatives come from the variation within each maneuver (maneuvers "
+                                                  "flown at different trims, configurations or thrust)")
+    f_enter: float = Field(default=_RC.f_enter, gt=0, description="the 'nominal' rule's partial F a candidate needs to enter")
+    f_remove: float = Field(default=_RC.f_remove, gt=0, description="the 'nominal' rule's partial F below which a term leaves")
     max_lack_of_fit: float = Field(default=_RC.max_lack_of_fit, gt=0,
                                    description="residual s / estimation sigma above which a fit is flagged")
     min_excitation: float = Field(default=_RC.min_excitation, ge=0,

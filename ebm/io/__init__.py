@@ -559,6 +559,41 @@ def resolve_aircraft(name_or_path: str) -> Aircraft:
     return load_aircraft(path)
 
 
+#: The log metadata key naming an Aircraft file of the log's own (its mass, inertia, sensors, engines)
+AIRCRAFT_FILE_KEY = "aircraft_file"
+
+
+def aircraft_files_for(logs, aircraft_path: str | os.PathLike | None = None) -> tuple[dict, dict]:
+    """The aircraft of the logs whose metadata name one (``# aircraft_file: attas-stall.json``):
+    ``({maneuver: Aircraft}, {maneuver: (the metadata's value, its resolved Path)})``.
+
+    The name is a path relative to the log's folder, else to the folder of the run's aircraft file
+    ``aircraft_path`` (a built-in aircraft's name has none), or an absolute path.
+
+    Raises
+    ------
+    AircraftError
+        A named file found nowhere (the message names the log and every place looked in), or one that is
+        not a valid Aircraft file.
+    """
+    found, where = {}, {}
+    base = Path(aircraft_path).parent if aircraft_path is not None and Path(aircraft_path).exists() else None
+    for m in logs:
+        value = m.metadata.get(AIRCRAFT_FILE_KEY)
+        if value is None:
+            continue
+        name = Path(value.strip())
+        tried = [name] if name.is_absolute() else [p / name for p in
+                                                     ([Path(m.source).parent] if m.source else []) + ([base] if base else [])]
+        path = next((p for p in tried if p.is_file()), None)
+        if path is None:
+            raise AircraftError(f"{m.source or m.name}: metadata {AIRCRAFT_FILE_KEY} = {value!r}: no such file (looked "
+                                f"for {', '.join(str(p) for p in tried) or 'it nowhere: give an absolute path'})")
+        found[m.name] = load_aircraft(path)
+        where[m.name] = (value.strip(), path)
+    return found, where
+
+
 def write_json(path: str | os.PathLike, obj) -> Path:
     """Write ``obj`` as indented strict JSON (:func:`jsonable`: numpy converted, NaN as null); returns the path."""
     return _write_text(path, json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n")
@@ -724,12 +759,19 @@ def refuse_existing(out_dir: str | os.PathLike, names, force: bool) -> None:
 
 
 def _fit_dict(f) -> dict:
+    """One fit of ``coefficients.json``: ``se`` / ``mean_se`` colour corrected, ``se_nominal`` /
+    ``mean_se_nominal`` Eq. (39)'s (samples taken as independent), ``partial_f`` from ``se``; ``selection``
+    the rule that chose the terms, ``runs``, ``tau`` [samples], ``n_eff`` and ``lags`` [samples] the
+    residual colour behind ``se`` (:mod:`ebm.regression`)."""
     return {
         "status": f.status, "samples": f.n, "message": f.message,
         "mean": f.intercept, "mean_se": f.intercept_se, "r2": f.r2, "s2": f.s2, "condition": f.condition,
         "lack_of_fit": f.lack_of_fit, "adequate": f.adequate,
+        "mean_se_nominal": f.intercept_se_nominal, "selection": f.selection, "runs": f.runs, "tau": f.tau,
+        "n_eff": f.n_eff, "lags": f.lags,
         "terms": [{"term": t.term.name, "value": t.value, "se": t.se, "partial_f": t.partial_f,
-                   "regressor_means": dict(zip(t.term.factors, t.term.means))} for t in f.terms],
+                   "regressor_means": dict(zip(t.term.factors, t.term.means)), "se_nominal": t.se_nominal}
+                  for t in f.terms],
     }
 
 
@@ -781,26 +823,32 @@ def validation_table(result) -> dict:
 def coefficients_csv(table: dict) -> str:
     """``coefficients.csv``: :func:`coefficients_table` flat, one row per subspace, coefficient and term (the
     term ``mean`` is the fit's value at the regressor means; each term's value multiplies its regressor
-    minus ``centred_at``), SI units (angles in rad) except the subspace bounds in deg."""
+    minus ``centred_at``), SI units (angles in rad) except the subspace bounds in deg.  ``se`` is colour
+    corrected and ``partial_F`` from it, ``se_nominal`` Eq. (39)'s; ``n_eff`` is the fit's effective sample
+    count and ``selection`` its structure-selection rule (:func:`_fit_dict`)."""
     cols: dict[str, list] = {k: [] for k in ("alpha_lo", "alpha_hi", "beta_lo", "beta_hi", "samples", "value", "se",
-                                             "partial_F", "R2", "s2", "lack_of_fit")}
-    text: dict[str, list] = {k: [] for k in ("subspace", "coefficient", "term", "centred_at", "status", "adequate")}
+                                             "partial_F", "R2", "s2", "lack_of_fit", "se_nominal", "n_eff")}
+    text: dict[str, list] = {k: [] for k in ("subspace", "coefficient", "term", "centred_at", "status", "adequate",
+                                             "selection")}
     for e in table["subspaces"]:
         for coef, f in e["coefficients"].items():
-            rows = [("mean", f["mean"], f["mean_se"], math.nan, "")]
+            rows = [("mean", f["mean"], f["mean_se"], math.nan, "", f.get("mean_se_nominal"))]
             rows += [(t["term"], t["value"], t["se"], t["partial_f"],
-                      ";".join(f"{k}={v!r}" for k, v in t["regressor_means"].items())) for t in f["terms"]]
-            for term, value, se, pf, centred in rows:
+                      ";".join(f"{k}={v!r}" for k, v in t["regressor_means"].items()), t.get("se_nominal"))
+                     for t in f["terms"]]
+            for term, value, se, pf, centred, se_nominal in rows:
                 for k, v in (("alpha_lo", e["alpha_deg"][0]), ("alpha_hi", e["alpha_deg"][1]),
                              ("beta_lo", e["beta_deg"][0]), ("beta_hi", e["beta_deg"][1]), ("samples", e["samples"]),
                              ("value", value), ("se", se), ("partial_F", pf), ("R2", f["r2"]), ("s2", f["s2"]),
-                             ("lack_of_fit", f["lack_of_fit"])):
+                             ("lack_of_fit", f["lack_of_fit"]), ("se_nominal", se_nominal), ("n_eff", f.get("n_eff"))):
                     cols[k].append(math.nan if v is None else float(v))
                 for k, v in (("subspace", e["id"]), ("coefficient", coef), ("term", term), ("centred_at", centred),
-                             ("status", f["status"]), ("adequate", str(bool(f["adequate"])).lower())):
+                             ("status", f["status"]), ("adequate", str(bool(f["adequate"])).lower()),
+                             ("selection", f.get("selection", ""))):
                     text[k].append(str(v))
     order = ["subspace", "alpha_lo", "alpha_hi", "beta_lo", "beta_hi", "samples", "coefficient", "term", "value", "se",
-             "partial_F", "centred_at", "R2", "s2", "lack_of_fit", "adequate", "status"]
+             "partial_F", "centred_at", "R2", "s2", "lack_of_fit", "adequate", "status", "se_nominal", "n_eff",
+             "selection"]
     units = {"alpha_lo": "deg", "alpha_hi": "deg", "beta_lo": "deg", "beta_hi": "deg"}
     return format_table({k: np.asarray(v, float) for k, v in cols.items()}, units,
                         {"format": "ebm-coefficients-csv/1", "aircraft": table["aircraft"]}, (), text, order=order)
@@ -823,6 +871,72 @@ def validation_csv(table: dict) -> str:
     order = ["maneuver", "held_out", "channel", "samples", "rms", "unit", "theil", "R2", "stopped_at"]
     return format_table({k: np.asarray(v, float) for k, v in cols.items()}, {"stopped_at": "s"},
                         {"format": "ebm-validation-csv/1"}, (), text, order=order)
+
+
+def compatibility_table(checks) -> dict:
+    """``compatibility.json``: per data compatibility check (:class:`ebm.pipeline.Compatibility`), its maneuvers,
+    those left out and why, how it ended, and every estimated parameter with value, standard error (SI,
+    ``unit``), the white-residual Cramer-Rao bound, whether it was separable (and so applied to the logs)
+    and why not, and the residual RMS per channel."""
+    out = []
+    for c in checks:
+        entry = {"aircraft": c.aircraft, "excluded": [{"maneuver": n, "reason": r} for n, r in c.excluded]}
+        res = c.result
+        if res is not None:
+            entry.update(
+                maneuvers=list(res.maneuvers), status=res.status.value, iterations=res.iterations, message=res.message,
+                notes=list(res.notes),
+                parameters={p.name: {"value": p.value, "standard_error": p.standard_error, "cramer_rao": p.cramer_rao,
+                                     "unit": p.unit, "separable": p.separable, "reason": p.reason,
+                                     "applied": p.separable and p.value != 0.0,
+                                     "correlated": [{"with": n, "correlation": v} for n, v in p.correlated]}
+                            for p in res.parameters.values() if p.estimated and not p.quantity.endswith("0")},
+                residual_rms={k: float(v) for k, v in res.rms.items()})
+        out.append(entry)
+    return {"format": "ebm-compatibility/1", "checks": out}
+
+
+def noise_table(result) -> dict:
+    """``noise.json``: per estimated (not diverged) maneuver, the noise its filter ran with and what of it was
+    estimated from the log (:mod:`ebm.noise`), its calibrations, and the filter's health.
+
+    Per channel: ``sigma`` (SI, ``unit``), ``estimated``, ``sigma_start``; per Gauss-Markov state
+    ``*_ddot``: the density ``q`` [m^2/s^9 for X..Z, rad^2/s^9 for L..N] before and after, and
+    ``bandwidth_ratio`` = (q / q_start)^(1/6), the factor on the filter's bandwidth; the model-noise
+    densities of u, v, w [m^2/s^3] and z [m^2/s]; the innovation negative log-likelihood of the first pass (the
+    starting values) and of the last, the iterations and how they ended.  Calibrations: value, sigma
+    (SI, ``unit``), the prior sigma and ``separable``.
+    """
+    from ..maneuver import channel_quantity
+    from ..states import state_unit
+
+    rows = []
+    for sh in result.smoothed:
+        n = sh.noise
+        entry = {"maneuver": sh.name, "estimated": n is not None, "channels": {}, "health": sh.health.message,
+                 "excursions": [{"channel": e.channel, "start_s": e.start, "seconds": e.seconds}
+                                for e in sh.health.excursions],
+                 "calibrations": {c.name: {"value": c.value, "sigma": c.sigma, "prior_sigma": c.prior_sigma,
+                                           "unit": c.unit, "separable": c.separable} for c in sh.calibrations()}}
+        for c in sh.channels:
+            q = channel_quantity(c)
+            ch = {"sigma": float(sh.measurement_sigma.get(c, math.nan)), "unit": SI_UNIT[q] if q else "",
+                  "estimated": False}
+            if n is not None:
+                i = n.channels.index(c)
+                ch.update(estimated=bool(n.estimated[i]), sigma_start=float(n.sigma_start[i]))
+            entry["channels"][c] = ch
+        if n is not None:
+            entry["process"] = {
+                g: {"q_start": float(q0), "q": float(q1),
+                    "unit": (("m" if state_unit(g[:-5]).startswith("m") else "rad") + "^2/s^9" if g.endswith("_ddot")
+                             else {"m/s": "m^2/s^3", "m": "m^2/s"}.get(state_unit(g), f"({state_unit(g)})^2/s")),
+                    "bandwidth_ratio": float((q1 / q0) ** (1 / 6)) if q0 > 0 and g.endswith("_ddot") else None}
+                for g, q0, q1 in zip(n.process_states, n.q_start, n.q)}
+            entry.update(nll_start=float(n.nll[0]), nll_final=float(min(n.nll)), iterations=n.iterations,
+                         converged=n.converged, message=n.message)
+        rows.append(entry)
+    return {"format": "ebm-noise/1", "maneuvers": rows}
 
 
 def write_figures(out_dir: str | os.PathLike, figures: Mapping) -> list[Path]:
@@ -856,6 +970,12 @@ def write_run(out_dir: str | os.PathLike, result, figures: bool = True) -> dict[
     written["files"].append(write_json(out / "validation.json", validation))
     written["files"].append(_write_text(out / "coefficients.csv", coefficients_csv(coefficients)))
     written["files"].append(_write_text(out / "validation.csv", validation_csv(validation)))
+    written["files"].append(write_json(out / "noise.json", noise_table(result)))
+    compat = out / "compatibility.json"
+    if getattr(result, "compatibility", ()):
+        written["files"].append(write_json(compat, compatibility_table(result.compatibility)))
+    else:
+        compat.unlink(missing_ok=True)  # no earlier run's check may pass for this one's
     if figures:
         from ..figures import paper_figures
 
@@ -919,19 +1039,21 @@ def write_report(out_dir: str | os.PathLike, result, diagnosed: bool = True) -> 
         diagnosis = json.loads((out / "diagnosis.json").read_text(encoding="utf-8"))
     figures = {p.stem: p.read_bytes() for p in sorted((out / "figures").glob("*.png"))}
     facts = report_facts(result, jsonable(coefficients_table(result)), jsonable(validation_table(result)), diagnosis,
-                         figures)
+                         figures, jsonable(noise_table(result)))
     return _write_text(out / "report.html", render_report(facts))
 
 
 RUN_FORMAT = "ebm-run/1"
 
 
-def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(), regression=None) -> Path:
+def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(), regression=None,
+                 log_aircraft: Mapping | None = None) -> Path:
     """Keep a run's inputs in its results folder, so that it can be diagnosed or repeated from there.
 
     ``inputs/aircraft.json`` (the aircraft as an Aircraft file v1), ``inputs/logs/`` (each log: a path's
-    bytes copied unchanged, a :class:`~ebm.maneuver.Maneuver` written as a Maneuver log v1) and
-    ``run.json`` (format, holdout, regression settings, the log files).  Returns the path of run.json.
+    bytes copied unchanged, a :class:`~ebm.maneuver.Maneuver` written as a Maneuver log v1, and the
+    Aircraft files logs name, ``log_aircraft`` {the metadata's value: Aircraft}, where the logs find them)
+    and ``run.json`` (format, holdout, regression settings, the log files).  Returns the path of run.json.
     """
     import shutil
 
@@ -950,9 +1072,17 @@ def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(
             name = Path(item).name
             shutil.copyfile(item, folder / name)
         names.append(name)
+    for value, ac in (log_aircraft or {}).items():
+        if Path(value).is_absolute() or ".." in Path(value).parts:
+            continue  # found where it is named, not kept (the folder holds nothing outside itself)
+        target = folder / value
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_aircraft(target, ac)
     reg = {} if regression is None else {"f_enter": regression.f_enter, "f_remove": regression.f_remove,
                                          "max_lack_of_fit": regression.max_lack_of_fit,
-                                         "min_excitation": regression.min_excitation}
+                                         "min_excitation": regression.min_excitation,
+                                         "selection": regression.selection,
+                                         "maneuver_offsets": regression.maneuver_offsets}
     return write_json(out / "run.json", {"format": RUN_FORMAT, "aircraft": "inputs/aircraft.json",
                                          "logs": [f"inputs/logs/{n}" for n in names], "holdout": list(holdout),
                                          "regression": reg})

@@ -93,7 +93,7 @@ def test_the_sparse_search_names_the_term_a_fit_lacks():
 
     from ebm.diagnosis import residual_structure
     from ebm.discrepancy import Evidence
-    from ebm.regression import stepwise
+    from ebm.regression import RegressionConfig, stepwise
 
     rng = np.random.default_rng(2)
     n = 600
@@ -102,7 +102,10 @@ def test_the_sparse_search_names_the_term_a_fit_lacks():
          "da": rng.normal(0, 0.05, n)}
     d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
     d["sigma_Cl"] = np.full(n, 0.001)
-    fit = stepwise("C3", "Cl", d, controls=("da",))
+    # the search is what is tested, on the fit the 'nominal' rule makes (alpha, beta, p_hat and da): under the
+    # default rule these i.i.d. samples (no times: every sample its own run) also admit beta*p_hat at F 10,
+    # which the lack of fit, growing with p_hat, makes look significant, and which takes part of the cube
+    fit = stepwise("C3", "Cl", d, RegressionConfig(selection="nominal"), controls=("da",))
     assert fit.lack_of_fit > 2.0
     result = SimpleNamespace(model=SimpleNamespace(fits={("C3", "Cl"): fit}),
                              subspaces={"C3": SimpleNamespace(data=d)})

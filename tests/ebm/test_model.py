@@ -141,3 +141,55 @@ def test_model_json_round_trip_and_single_point_evaluation_agree(identified, tmp
         one = model.evaluate_one({k: float(v[i]) for k, v in pts.items()})
         for k in one:
             assert one[k] == pytest.approx(a[k][i], rel=1e-12, abs=1e-14)
+
+
+def test_model_json_keeps_the_colour_corrected_errors_and_the_rule(tmp_path):
+    """model.json (written and read by ebm.io) keeps each term's corrected and nominal standard errors, the
+    fit's residual colour (runs, tau, n_eff, lags) and selection rule, and the regression settings; a file
+    without those keys reads as the nominal rule with NaN for them."""
+    from ebm.io import load_model, write_json
+    from ebm.model import identify
+    from ebm.regression import RegressionConfig
+
+    class _History:  # what identify reads of a CoefficientHistory
+        def __init__(self, name, data):
+            self.maneuver, self.data, self.n = name, data, len(data["t"])
+
+    rng = np.random.default_rng(4)
+    histories = []
+    for m in range(3):
+        n = 400
+        d = {"t": 0.04 * np.arange(n), "alpha": 0.07 + 0.01 * np.cumsum(rng.normal(0, 0.05, n)) / 3,
+             "beta": 0.01 + 0.005 * np.sin(np.arange(n) / 30 + m)}
+        for j, k in enumerate(("p_hat", "q_hat", "r_hat", "alpha_dot_hat", "de", "da", "dr")):
+            d[k] = 0.01 * np.sin(np.arange(n) / (20 + 5 * m + j) + j)
+        smooth = np.convolve(rng.normal(0, 1, n + 40), np.ones(41) / 41, mode="valid")
+        for c in ("CX", "CY", "CZ", "Cl", "Cm", "Cn"):
+            d[c] = 0.1 * d["alpha"] - 2.0 * d["q_hat"] + 0.002 * smooth
+        histories.append(_History(f"m{m}", d))
+    config = RegressionConfig(selection="pse", lag_factor=4.0, covariance="hac")
+    model, _ = identify(histories, _grid(), ("de", "da", "dr"), config)
+    fits = [f for f in model.fits.values() if f.status == "fitted"]
+    assert fits and all(f.selection == "pse" and f.runs >= 3 and f.tau > 1 for f in fits)
+    path = write_json(tmp_path / "model.json", model.to_dict())
+    back = load_model(path)
+    assert back.config == config
+    for key, f in model.fits.items():
+        g = back.fits[key]
+        assert (g.selection, g.runs, g.lags) == (f.selection, f.runs, f.lags)
+        assert g.tau == pytest.approx(f.tau, rel=1e-12) and g.n_eff == pytest.approx(f.n_eff, rel=1e-12)
+        assert g.intercept_se_nominal == pytest.approx(f.intercept_se_nominal, rel=1e-12, nan_ok=True)
+        for s, t in zip(f.terms, g.terms):
+            assert t.se == pytest.approx(s.se, rel=1e-12) and t.se_nominal == pytest.approx(s.se_nominal, rel=1e-12)
+            assert t.se != t.se_nominal
+    old = model.to_dict()
+    for k in ("selection", "alpha_enter", "alpha_remove", "lag_factor", "covariance"):
+        del old["regression"][k]
+    for f in old["fits"]:
+        for k in ("intercept_se_nominal", "selection", "runs", "tau", "n_eff", "lags"):
+            del f[k]
+        for t in f["terms"]:
+            del t["se_nominal"]
+    legacy = AeroModel.from_dict(old)
+    assert legacy.config.selection == "nominal"
+    assert all(np.isnan(t.se_nominal) and np.isnan(f.tau) for f in legacy.fits.values() for t in f.terms)

@@ -43,14 +43,14 @@ def test_white_noise_sigma_and_quantisation_step():
 
 
 def test_compiled_statistics_equal_the_reference_smoothers(pumping):
-    """h_i^T P_k|N h_i and the Gauss-Markov statistic from the compiled smoother equal the reference's full
-    matrices (mbf_smoother with its adjoints) to 1e-9."""
+    """h_i^T P_k|N h_i, the Gauss-Markov statistic and the white-noise statistic of u, v, w, z from the compiled
+    smoother equal the reference's full matrices (mbf_smoother with its adjoints) to 1e-9."""
     _, problem, _ = pumping
     fr, sm = filter_and_smooth(problem)
     frr, smr = filter_and_smooth(problem, reference=True, adjoints=True)
     hph, gms = noise.statistics(problem, fr, sm)
     hph_r, gms_r = noise.statistics(problem, frr, smr)
-    assert np.array_equal(np.isnan(hph), np.isnan(hph_r)) and np.isnan(gms[0]).all()
+    assert gms.shape[1] == 10 and np.array_equal(np.isnan(hph), np.isnan(hph_r)) and np.isnan(gms[0]).all()
     ok = np.isfinite(hph_r)
     assert np.max(np.abs(hph[ok] - hph_r[ok]) / np.abs(hph_r[ok])) < 1e-9
     assert np.max(np.abs(gms[1:] - gms_r[1:])) < 1e-9 * np.max(np.abs(gms_r[1:]))
@@ -108,20 +108,26 @@ def test_em_recovers_the_simulators_noise_from_a_wrong_start(pumping):
     assert noise.innovation_nll(fr) == pytest.approx(min(est.nll))
 
 
-@pytest.mark.parametrize("index", [0, 1, 4, 12, 15])
-def test_auto_sigmas_come_within_20_percent_of_the_simulators(default_campaign, index):
-    """Every sigma "auto": from the white-noise level of each channel's samples, the default passes bring every
-    channel within 20 % of the simulator's noise (elevator pumping, Dutch roll, stalls, loop), healthy."""
+def test_auto_sigmas_come_within_20_percent_of_the_simulators(default_campaign):
+    """Every sigma "auto", all 16 maneuvers with the default passes: the campaign's estimate of each sensor (the
+    median over its maneuvers) within 10 % of the simulator's noise, every maneuver's within 25 % (the loop's
+    qdot is the worst: its smooth pitching moment and the qdot noise trade), and every filter healthy."""
     d = aircraft_to_dict(default_campaign.aircraft)
     for key, section in d["sensors"].items():
         for s in (section.values() if key == "vanes" else [section]):
             s["sigma"] = "auto"
     ac = aircraft_from_dict(d)
-    sim = default_campaign.maneuvers[index]
-    sh = estimate(sim.log, ac)
-    ratio = {c: sh.noise.sigma_of(c) / sim.sensed.noise_sigma[c] for c in sh.channels}
-    assert sh.noise.estimated.all() and not sh.health.diverged
-    assert all(abs(r - 1) < 0.2 for r in ratio.values()), ratio
+    ratios: dict[str, list] = {}
+    for sim in default_campaign.maneuvers:
+        sh = estimate(sim.log, ac)
+        assert sh.noise.estimated.all() and not sh.health.diverged, sim.name
+        for c in sh.channels:
+            ratios.setdefault(c, []).append(sh.noise.sigma_of(c) / sim.sensed.noise_sigma[c])
+    assert len(ratios) == 14
+    medians = {c: float(np.median(r)) for c, r in ratios.items()}
+    assert all(abs(m - 1) < 0.1 for m in medians.values()), medians
+    worst = {c: float(np.max(np.abs(np.array(r) - 1))) for c, r in ratios.items()}
+    assert all(w < 0.25 for w in worst.values()), worst
 
 
 def test_auto_sigmas_in_the_aircraft_file_are_estimated_per_maneuver(default_campaign, pumping):
@@ -175,3 +181,26 @@ def test_bad_sigmas_are_refused(default_campaign, bad, message):
     d["filter"]["estimate_noise"] = "yes"
     with pytest.raises(ValueError, match="filter.estimate_noise"):
         aircraft_from_dict(d, source="ac.json")
+
+
+def test_a_wandering_altimeter_error_is_the_altitudes_model_noise(default_campaign):
+    """An altimeter whose error wanders as a random walk of 2 m^2/s (7.5 m over the maneuver, as a static-pressure
+    error in sideslip may): EM finds the altitude state's model-noise density within a factor of 2 of it in each
+    of three realisations (one maneuver's walk determines its density loosely) from the default's 200 times
+    smaller start, and the altitude channel's own white-noise sigma within 20 %."""
+    from ebm.maneuver import Maneuver
+
+    sim = default_campaign.maneuvers[0]
+    log = sim.log
+    dt = float(np.median(np.diff(log.t)))
+    found = []
+    for seed in (11, 12, 13):
+        walk = np.cumsum(np.random.default_rng(seed).normal(0.0, np.sqrt(2.0 * dt), log.n))
+        wandering = Maneuver(log.name, log.t, {**log.channels, "h": log["h"] + walk}, log.units, log.metadata)
+        problem = estimation_problem(wandering, default_campaign.aircraft)
+        assert [problem.layout.names[i] for i in noise.process_indices(problem)[6:]] == ["u", "v", "w", "z"]
+        _, _, _, est = noise.estimate_noise(problem, np.ones(len(problem.channels), bool),
+                                            noise.NoiseConfig(max_iterations=30, likelihood_tolerance=1e-9))
+        found.append(dict(zip(est.process_states, est.q))["z"])
+        assert est.sigma_of("h") == pytest.approx(sim.sensed.noise_sigma["h"], rel=0.2)
+    assert all(1.0 < q < 4.0 for q in found), found

@@ -106,13 +106,19 @@ def test_the_papers_trends_show(default_run):
 
 
 def test_validation_theil_coefficients(default_run):
-    """Theil U of a_z and q_dot: below 0.2 on the elevator pumping, below 0.35 on the held-out stall."""
+    """Theil U of a_z and q_dot: below 0.2 on the elevator pumping, below 0.35 on the held-out stall; and,
+    since a_z sits near -g where even a constant prediction scores a small Theil U, R^2 about the
+    measured mean: a_z and q_dot above 0.9 on the elevator pumping (measured 0.995, 0.944), a_z, q_dot
+    and q above 0.8 on the held-out stall (0.922, 0.950, 0.899)."""
     v = {x.maneuver: x for x in default_run.validation}
     elev, stall = v["01-elevator-pumping"], v["05-stall-1"]
     assert not elev.held_out and stall.held_out and stall.stopped_at is None
     for ch in ("az", "qdot"):
         assert elev.channel(ch).theil < 0.2, ch
         assert stall.channel(ch).theil < 0.35, ch
+        assert elev.channel(ch).r2 > 0.9, ch
+    for ch in ("az", "qdot", "q"):
+        assert stall.channel(ch).r2 > 0.8, ch
     assert "05-stall-1" not in {m for ss in default_run.subspaces.values() for m in ss.maneuver.tolist()}
 
 

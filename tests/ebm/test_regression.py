@@ -1,9 +1,26 @@
-"""Stepwise regression (Eqs. 37-41): agreement with statsmodels OLS, selection, forced terms, refusals."""
+"""Stepwise regression (Eqs. 37-41): agreement with statsmodels OLS, selection, forced terms, refusals; the
+colour of the residuals (runs, correlation time, corrected standard errors against statsmodels' HAC) and the
+structure-selection rules on subspaces of long maneuvers with AR(1) residuals."""
 import numpy as np
 import pytest
 import statsmodels.api as sm
+from scipy import signal
 
-from ebm.regression import RegressionConfig, Term, design, ols, stepwise
+from ebm.regression import (
+    RegressionConfig,
+    RegressionError,
+    Term,
+    colour_covariance,
+    correlation_time,
+    design,
+    hac_covariance,
+    ols,
+    residual_autocorrelation,
+    residual_colour,
+    sample_runs,
+    stepwise,
+)
+from ebm.threads import one_blas_thread
 
 
 def _data(n=800, seed=0):
@@ -119,13 +136,14 @@ def test_samples_whose_primary_variable_is_uncertain_are_left_out_of_its_fit():
     assert cm.n == 600 and "left out" not in cm.message
 
 
-def test_f_to_enter_controls_the_selection():
-    """A weak term enters with a low F-to-enter and stays out with the default one."""
+def test_f_to_enter_controls_the_nominal_selection():
+    """The 'nominal' rule: a weak term enters with a low F-to-enter and stays out with the default one."""
     d, rng = _data(n=1000)
     y = 5 * d["alpha"] + 0.0045 * d["p_hat"] + rng.normal(0, 0.001, 1000)  # p_hat's partial F is ~ 7
-    loose = stepwise("A2", "CZ", {**d, "CZ": y}, RegressionConfig(f_enter=4.0, f_remove=3.0))
-    strict = stepwise("A2", "CZ", {**d, "CZ": y})
+    loose = stepwise("A2", "CZ", {**d, "CZ": y}, RegressionConfig(selection="nominal", f_enter=4.0, f_remove=3.0))
+    strict = stepwise("A2", "CZ", {**d, "CZ": y}, RegressionConfig(selection="nominal"))
     assert loose.term("p_hat") is not None and strict.term("p_hat") is None
+    assert loose.selection == strict.selection == "nominal"
 
 
 def test_lack_of_fit_compares_the_residual_with_the_estimation_sigma():
@@ -149,3 +167,259 @@ def test_lack_of_fit_compares_the_residual_with_the_estimation_sigma():
     # without the smoother's sigma there is nothing to compare with: not judged
     fit = stepwise("T", "Cl", {k: v for k, v in d_nl.items() if k != "sigma_Cl"}, controls=("da",))
     assert np.isnan(fit.lack_of_fit) and fit.adequate
+
+
+# ---------------------------------------------------------------------------
+# coloured residuals: a subspace of a few long maneuvers
+
+
+CONTROLS = ("de", "da", "dr")
+#: the true Cm of the synthetic subspace: these terms (and the forced beta, whose true value is 0), no other
+TRUTH = {"alpha": -0.8, "q_hat": -15.0, "de": -1.5, "alpha_dot_hat": -4.0}
+SPREAD = {"alpha": 0.012, "beta": 0.015, "p_hat": 0.01, "q_hat": 0.004, "r_hat": 0.005, "alpha_dot_hat": 0.002,
+          "de": 0.01, "da": 0.02, "dr": 0.02}
+MEAN = {"alpha": 0.10, "beta": 0.05}
+
+
+def _smooth(rng, n, cutoff_hz, dt=0.04):
+    """A smooth random process: white noise through a 2nd-order Butterworth low-pass, unit variance."""
+    b, a = signal.butter(2, cutoff_hz * 2 * dt)
+    x = signal.lfilter(b, a, rng.normal(size=n + 500))[500:]
+    return x / x.std()
+
+
+def _ar1(rng, n, rho):
+    """A stationary AR(1) sequence of unit variance."""
+    e, _ = signal.lfilter([np.sqrt(1 - rho ** 2)], [1, -rho], rng.normal(size=n), zi=[rho * rng.normal()])
+    return e
+
+
+def _long_maneuvers(seed, lengths=(900, 700, 800, 600), rho=0.95, sigma=0.004):
+    """One subspace filled by four long maneuvers at 25 Hz (t restarts at 0 in each): smooth random
+    regressors and Cm = -0.02 + TRUTH + sigma * AR(1)(rho); rho = 0 gives white residuals."""
+    rng = np.random.default_rng(seed)
+    parts = {k: [] for k in (*SPREAD, "t", "Cm")}
+    labels = []
+    for m, n in enumerate(lengths):
+        for k, sd in SPREAD.items():
+            parts[k].append(MEAN.get(k, 0.0) + sd * _smooth(rng, n, rng.uniform(0.3, 0.8)))
+        parts["t"].append(0.04 * np.arange(n))
+        parts["Cm"].append(sigma * (_ar1(rng, n, rho) if rho > 0 else rng.normal(size=n)))
+        labels += [f"m{m}"] * n
+    d = {k: np.concatenate(v) for k, v in parts.items()}
+    d["Cm"] = d["Cm"] - 0.02 + sum(v * (d[k] - MEAN.get(k, 0.0)) for k, v in TRUTH.items())
+    return d, np.array(labels, dtype=object)
+
+
+def test_runs_follow_the_maneuvers_and_the_gaps_in_time():
+    """A run ends where the maneuver changes, where t jumps (the maneuver left the subspace and came back) or
+    goes back; without t every sample is its own run; shapes are checked."""
+    t = np.concatenate([0.04 * np.arange(10), 0.04 * np.arange(20, 25), 0.05 * np.arange(6), 0.05 * np.arange(3)])
+    lab = np.array(["a"] * 15 + ["b"] * 6 + ["c"] * 3)
+    runs = sample_runs(lab.size, t, lab)
+    assert runs.tolist() == [[0, 10], [10, 15], [15, 21], [21, 24]]
+    same_label = sample_runs(9, np.concatenate([0.04 * np.arange(5), 0.04 * np.arange(4)]), np.array(["a"] * 9))
+    assert same_label.tolist() == [[0, 5], [5, 9]]  # t restarts: a new run
+    assert sample_runs(4, None, np.array(["a", "a", "b", "b"])).tolist() == [[0, 1], [1, 2], [2, 3], [3, 4]]
+    with pytest.raises(RegressionError, match=r"expected shape \(4,\)"):
+        sample_runs(4, np.arange(3.0))
+
+
+def test_correlation_time_of_ar1_residuals():
+    """AR(1) with rho 0.9 in four runs of 2000 samples: tau = (1 + rho) / (1 - rho) = 19 within 15 %; white
+    noise: tau within 15 % of 1; the autocorrelation pairs samples within runs only (a run of +1 then a run
+    of -1 has rho_1 = +1 less the end effects, not the -1 of the join)."""
+    rng = np.random.default_rng(3)
+    runs = np.array([[0, 2000], [2000, 4000], [4000, 6000], [6000, 8000]])
+    e = np.concatenate([_ar1(rng, 2000, 0.9) for _ in range(4)])
+    assert correlation_time(residual_autocorrelation(e, runs)) == pytest.approx(19.0, rel=0.15)
+    assert correlation_time(residual_autocorrelation(rng.normal(size=8000), runs)) == pytest.approx(1.0, rel=0.15)
+    step = np.concatenate([np.ones(50), -np.ones(50)])
+    rho = residual_autocorrelation(step, np.array([[0, 50], [50, 100]]), 1)
+    assert rho[1] == pytest.approx(49 / 50)
+    colour = residual_colour(e, runs, 3.0)
+    assert colour.n_eff == pytest.approx(8000 / colour.tau) and colour.lags == int(np.ceil(3.0 * colour.tau))
+
+
+def _regression_with_runs(seed=0, n=(300, 250, 200)):
+    rng = np.random.default_rng(seed)
+    X = np.column_stack([np.ones(sum(n))] + [np.concatenate([_smooth(rng, k, 0.6) for k in n]) for _ in range(3)])
+    y = X @ np.array([0.1, 1.0, -2.0, 0.5]) + np.concatenate([_ar1(rng, k, 0.8) for k in n]) * 0.1
+    edges = np.cumsum((0,) + n)
+    runs = np.column_stack([edges[:-1], edges[1:]])
+    group = np.repeat(np.arange(len(n)), n)
+    return X, y, runs, group
+
+
+def test_hac_covariance_equals_statsmodels():
+    """The Newey-West form within runs equals statsmodels' OLS cov_type='hac-panel' (groups = runs, the same
+    Bartlett lags, its default n / (n - p) correction) to 1e-10; with one run, cov_type='HAC' with
+    use_correction."""
+    X, y, runs, group = _regression_with_runs()
+    e = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+    for lags in (0, 1, 7, 40):
+        ref = sm.OLS(y, X).fit(cov_type="hac-panel", cov_kwds={"groups": group, "maxlags": lags})
+        assert np.allclose(hac_covariance(X, e, runs, lags), ref.cov_params(), rtol=1e-10, atol=0), lags
+    one = np.array([[0, y.size]])
+    ref = sm.OLS(y, X).fit(cov_type="HAC", cov_kwds={"maxlags": 12, "use_correction": True})
+    assert np.allclose(hac_covariance(X, e, one, 12), ref.cov_params(), rtol=1e-10, atol=0)
+
+
+def test_colour_covariance_is_morellis_formula_and_statsmodels_for_a_mean():
+    """colour_covariance equals (X^T X)^-1 X^T R X (X^T X)^-1 n / (n - p) with R written out sample by
+    sample (block Toeplitz per run, Bartlett-tapered R_e(k) = sum e_t e_t+k / n) to 1e-10; for an intercept
+    alone, where it is the same estimator, statsmodels' hac-panel with the weights w_k pairs(k) / n."""
+    X, y, runs, group = _regression_with_runs(seed=1)
+    n, p = X.shape
+    e = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+    lags = 25
+    Re = np.zeros(lags + 1)
+    for a, b in runs:
+        for k in range(lags + 1):
+            Re[k] += e[a:b - k] @ e[a + k:b]
+    Re /= n
+    w = 1 - np.arange(lags + 1) / (lags + 1)
+    R = np.zeros((n, n))
+    for a, b in runs:
+        i = np.arange(a, b)
+        lag = np.abs(i[:, None] - i[None, :])
+        R[a:b, a:b] = np.where(lag <= lags, (w * Re)[np.minimum(lag, lags)], 0.0)
+    B = np.linalg.inv(X.T @ X)
+    assert np.allclose(colour_covariance(X, e, runs, lags), B @ X.T @ R @ X @ B * n / (n - p), rtol=1e-10, atol=0)
+    # an intercept alone: the colour form is HAC with the weights w_k * pairs(k) / n
+    one = np.ones((n, 1))
+    em = y - y.mean()
+    lengths = runs[:, 1] - runs[:, 0]
+    pairs = np.array([np.sum(np.maximum(lengths - k, 0)) for k in range(lags + 1)])
+    ref = sm.OLS(y, one).fit(cov_type="hac-panel",
+                             cov_kwds={"groups": group, "maxlags": lags, "weights_func": lambda L: w * pairs / n})
+    assert colour_covariance(one, em, runs, lags)[0, 0] == pytest.approx(ref.cov_params()[0, 0], rel=1e-10)
+
+
+def _trials(config, seeds=range(50), **kw):
+    """Per seed the selected terms and each true term's (value, se, se_nominal)."""
+    out = []
+    with one_blas_thread():
+        for s in seeds:
+            d, lab = _long_maneuvers(s, **kw)
+            fit = stepwise("T", "Cm", d, config, controls=CONTROLS, maneuver=lab)
+            out.append(({t.term.name for t in fit.terms}, {k: fit.term(k) for k in TRUTH}, fit))
+    return out
+
+
+def test_long_maneuvers_with_ar1_residuals_nominal_overfits_effective_does_not():
+    """Four long maneuvers, AR(1) residuals rho 0.95 (tau about 36 samples), the four true terms among 18
+    candidates, 50 seeds: the nominal rule (F 20/15) enters spurious terms in at least 45 seeds (measured
+    50, 3.2 a fit); the default 'effective' rule at most 0.3 a fit on average (measured 0.08) and keeps every
+    true term in every seed.  The corrected 95 % intervals of the true terms cover 88-99 % (measured 0.92),
+    the nominal ones below 50 % (0.34)."""
+    nominal = _trials(RegressionConfig(selection="nominal"))
+    spurious = [len(names - set(TRUTH) - {"beta"}) for names, _, _ in nominal]
+    assert sum(k > 0 for k in spurious) >= 45, spurious
+    default = _trials(RegressionConfig())
+    assert all(f.selection == "effective" and f.runs == 4 for _, _, f in default)
+    spurious = [len(names - set(TRUTH) - {"beta"}) for names, _, _ in default]
+    assert np.mean(spurious) <= 0.3, spurious
+    assert all(set(TRUTH) <= names for names, _, _ in default)
+    z = np.array([[abs(t.value - TRUTH[k]) / t.se for k, t in terms.items()] for _, terms, _ in default])
+    z_nominal = np.array([[abs(t.value - TRUTH[k]) / t.se_nominal for k, t in terms.items()] for _, terms, _ in default])
+    assert 0.88 <= np.mean(z <= 1.96) <= 0.99, np.mean(z <= 1.96)
+    assert np.mean(z_nominal <= 1.96) < 0.5, np.mean(z_nominal <= 1.96)
+    # the reported partial F is from the corrected standard error, and n_eff = n / tau is far below n
+    f = default[0][2]
+    assert all(t.partial_f == pytest.approx((t.value / t.se) ** 2) for t in f.terms)
+    assert f.n_eff == pytest.approx(f.n / f.tau) and 20 < f.tau < 60
+
+
+def test_white_residuals_corrected_standard_errors_equal_the_nominal():
+    """White residuals (the same subspace, rho 0): the corrected standard errors equal Eq. (39)'s, median
+    ratio within 2 %, every one within 7 % (20 seeds), and tau is about 1."""
+    trials = _trials(RegressionConfig(), seeds=range(20), rho=0.0, sigma=0.02)
+    ratio = np.array([t.se / t.se_nominal for _, terms, _ in trials for t in terms.values()])
+    assert abs(np.median(ratio) - 1) < 0.02 and np.all(np.abs(ratio - 1) < 0.07), ratio
+    assert all(f.tau < 1.3 for _, _, f in trials)
+
+
+def test_pse_and_cv_rules_and_the_cv_fallback():
+    """'pse' (Morelli's predicted squared error with n_eff) enters at most 0.3 spurious terms a fit and keeps
+    at least 95 % of the true ones (20 seeds; measured 0 and 98 %); 'cv' keeps the true terms; with one
+    maneuver 'cv' falls back to 'effective' and says so."""
+    pse = _trials(RegressionConfig(selection="pse"), seeds=range(20))
+    assert np.mean([len(names - set(TRUTH) - {"beta"}) for names, _, _ in pse]) <= 0.3
+    assert np.mean([k in names for names, _, _ in pse for k in TRUTH]) >= 0.95
+    cv = _trials(RegressionConfig(selection="cv"), seeds=range(5))
+    assert all(set(TRUTH) <= names and f.selection == "cv" for names, _, f in cv)
+    d, lab = _long_maneuvers(0, lengths=(900,))
+    fit = stepwise("T", "Cm", d, RegressionConfig(selection="cv"), controls=CONTROLS, maneuver=lab)
+    assert fit.selection == "effective" and "selected by 'effective' instead" in fit.message
+    assert set(TRUTH) <= {t.term.name for t in fit.terms}
+
+
+def test_regression_settings_are_validated():
+    """An unknown rule or covariance, or significance levels that would let the search cycle, are refused."""
+    with pytest.raises(RegressionError, match="selection"):
+        RegressionConfig(selection="aic")
+    with pytest.raises(RegressionError, match="alpha_enter"):
+        RegressionConfig(alpha_enter=0.2, alpha_remove=0.1)
+    with pytest.raises(RegressionError, match="covariance"):
+        RegressionConfig(covariance="white")
+    with pytest.raises(RegressionError, match="lag_factor"):
+        RegressionConfig(lag_factor=0.0)
+
+
+def test_robust_rule_ignores_a_product_term_made_by_a_growing_lack_of_fit():
+    """Cl = -0.1 beta - 0.4 p_hat + 40 p_hat^3 with no cube among the candidates (independent samples, no t): the
+    residual of the linear fit grows with |p_hat|, and a beta*p_hat term, whose true value is 0, passes the
+    'effective' test (F about 10, the residual variance taken as constant) but not the 'robust' one, which
+    weights each term's variance by the squared residuals; on the long maneuvers with AR(1) residuals
+    'robust' keeps every true term and enters at most 0.3 spurious ones a fit (measured 0.18)."""
+    rng = np.random.default_rng(2)
+    n = 600
+    d = {"alpha": rng.uniform(0.05, 0.1, n), "beta": rng.uniform(-0.1, 0.1, n), "p_hat": rng.uniform(-0.12, 0.12, n),
+         "q_hat": rng.normal(0, 0.01, n), "r_hat": rng.normal(0, 0.01, n), "alpha_dot_hat": rng.normal(0, 0.01, n),
+         "da": rng.normal(0, 0.05, n)}
+    d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
+    effective = stepwise("C3", "Cl", d, RegressionConfig(), controls=("da",))
+    robust = stepwise("C3", "Cl", d, RegressionConfig(selection="robust"), controls=("da",))
+    assert effective.term("beta*p_hat") is not None
+    assert robust.selection == "robust" and [t.term.name for t in robust.terms] == ["alpha", "beta", "p_hat"]
+    trials = _trials(RegressionConfig(selection="robust"))
+    assert np.mean([len(names - set(TRUTH) - {"beta"}) for names, _, _ in trials]) <= 0.3
+    assert all(set(TRUTH) <= names for names, _, _ in trials)
+
+
+def test_maneuver_offsets_give_the_within_maneuver_slopes_of_maneuvers_at_different_trims():
+    """Four maneuvers trimmed at alpha 0.07-0.13 rad whose Cm differ by an offset no regressor carries (a
+    stabiliser trim, +0.015 per 0.03 rad of trim alpha): the pooled fit takes the offsets for slope
+    (Cm_alpha biased by +0.5 against the truth's -0.8); with maneuver offsets the fit equals statsmodels'
+    OLS with one dummy per maneuver on the same terms (values to 1e-9) and Cm_alpha is the truth's within
+    3 SE; the message says so, the offsets' degrees of freedom come off s^2, and model.json keeps the
+    setting (a file without it was made without offsets)."""
+    from ebm.model import AeroModel, FrozenMap
+    from ebm.subspaces import SubspaceGrid
+
+    d, lab = _long_maneuvers(3, rho=0.5, sigma=0.002)
+    trim = {"m0": -0.03, "m1": 0.0, "m2": 0.03, "m3": 0.0}
+    shift = np.array([trim[m] for m in lab])
+    d["alpha"] = d["alpha"] + shift
+    d["Cm"] = d["Cm"] + TRUTH["alpha"] * shift + 0.5 * shift  # the offset: +0.015 per 0.03 rad
+    pooled = stepwise("T", "Cm", d, RegressionConfig(), controls=CONTROLS, maneuver=lab)
+    assert pooled.term("alpha").value - TRUTH["alpha"] > 10 * pooled.term("alpha").se
+    fit = stepwise("T", "Cm", d, RegressionConfig(maneuver_offsets=True), controls=CONTROLS, maneuver=lab)
+    a = fit.term("alpha")
+    assert abs(a.value - TRUTH["alpha"]) < 3 * a.se, (a.value, a.se)
+    assert "4 maneuvers, each with an offset of its own" in fit.message
+    dummies = np.column_stack([(lab == m).astype(float) for m in sorted(trim)])
+    X = np.column_stack([dummies] + [t.term(d) for t in fit.terms])
+    ref = sm.OLS(d["Cm"], X).fit()
+    assert np.allclose([t.value for t in fit.terms], ref.params[4:], rtol=1e-9, atol=1e-12)
+    assert fit.s2 == pytest.approx(ref.mse_resid, rel=1e-9)
+    assert fit.intercept == pytest.approx(float(np.mean(d["Cm"])), rel=1e-12)
+    grid = SubspaceGrid(np.radians([-5.0, 25.0]), np.radians([0.0, 30.0]))
+    model = AeroModel(grid, FrozenMap({("A1", "Cm"): fit}), "test", CONTROLS, RegressionConfig(maneuver_offsets=True))
+    assert AeroModel.from_dict(model.to_dict()).config.maneuver_offsets is True
+    old = model.to_dict()
+    del old["regression"]["maneuver_offsets"]
+    assert AeroModel.from_dict(old).config.maneuver_offsets is False
+    with pytest.raises(RegressionError, match="maneuver_offsets"):
+        RegressionConfig(maneuver_offsets="auto")

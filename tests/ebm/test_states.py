@@ -91,6 +91,6 @@ def test_further_sensor_calibrations_extend_the_calibrations():
     assert L.calibration_of("az", "bias") == L.index("az_bias") and L.calibration_of("ax", "bias") == -1
     assert L.extend(["more"]).sensor_cal == L.sensor_cal
     assert state_unit("az_bias") == "m/s^2" and state_unit("V_scale") == "-" and state_unit("theta_bias") == "rad"
-    assert "p_scale" not in SENSOR_CALIBRATIONS and "h_bias" not in SENSOR_CALIBRATIONS
+    assert "p_scale" not in SENSOR_CALIBRATIONS and "psi_bias" not in SENSOR_CALIBRATIONS and "h_bias" not in SENSOR_CALIBRATIONS
     with pytest.raises(ValueError, match="unknown sensor calibrations"):
         StateLayout(sensor_cal=("p_scale",))

@@ -213,3 +213,14 @@ def test_errors_are_json_a_person_can_act_on(client, tokens, campaign):
     assert r.status_code == 422 and "aircraft file" in r.json()["message"]
     for r in (client.get(f"{API}/jobs/1", headers=reader), client.get(f"{API}/maneuvers/1/smoothed", headers=reader)):
         assert "Traceback" not in r.text
+
+
+def test_the_model_options_offer_every_selection_rule():
+    """ModelOptions.selection lists exactly ebm.regression.SELECTIONS, its default the library's."""
+    import typing
+
+    from ebm.regression import SELECTIONS, RegressionConfig
+    from service.schemas import ModelOptions
+
+    assert typing.get_args(ModelOptions.model_fields["selection"].annotation) == tuple(SELECTIONS)
+    assert ModelOptions().selection == RegressionConfig().selection
