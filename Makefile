@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test test-slow bench bench-batch bench-load bench-jsbsim clean help
+.PHONY: demo test test-slow bench bench-batch bench-load bench-jsbsim bench-attas clean help
 
 help:
 	@echo "make demo       create .venv, install ebm, simulate the default Schweizer 2-32 campaign and run EBM on it into $(DEMO_OUT)/"
@@ -14,6 +14,8 @@ help:
 	@echo "make bench-batch  batch estimation throughput with 1, 2 and 4 workers (processes and Dask); writes benchmarks/batch.json"
 	@echo "make bench-load   200 uploads and 2,000 coefficient queries at concurrency 16 against its own ebm serve (~1 min); writes benchmarks/load.json"
 	@echo "make bench-jsbsim accuracy against an independent truth: ebm on a JSBSim SGS 2-33 campaign (into benchmarks/out/jsbsim/) scored against JSBSim's aerodynamics (~1 min); writes benchmarks/jsbsim_accuracy.json"
+	@echo "make bench-attas  ebm on the DLR ATTAS flight data of Jategaonkar's book against the book's estimates (needs EBM_ATTAS_DATA=BOOK/flt_data; ~5 min); writes benchmarks/attas_accuracy.json"
+	@echo "make bench-noise  what the noise estimation adds to ebm estimate per maneuver (default campaign; ATTAS too with EBM_ATTAS_DATA); writes benchmarks/noise.json"
 	@echo "make clean      remove .venv and generated output"
 
 $(VENV)/.python-ok:
@@ -50,6 +52,12 @@ bench-load: $(VENV)/.installed-test
 
 bench-jsbsim: $(VENV)/.installed-test
 	$(PY) benchmarks/jsbsim_accuracy.py --out benchmarks/out/jsbsim --json benchmarks/jsbsim_accuracy.json
+
+bench-noise: $(VENV)/.installed-test
+	$(PY) benchmarks/bench_noise.py --json benchmarks/noise.json
+
+bench-attas: $(VENV)/.installed-test
+	$(PY) benchmarks/attas_accuracy.py --out benchmarks/out/attas --every-rule --json benchmarks/attas_accuracy.json
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache

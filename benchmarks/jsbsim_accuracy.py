@@ -28,9 +28,7 @@ the date.  A maneuver the filter could not estimate, or that diverged, is listed
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -42,21 +40,9 @@ sys.path.insert(0, str(HERE))
 from ebm.io import load_aircraft, write_json  # noqa: E402
 from ebm.io.formats import read_log  # noqa: E402
 from ebm.pipeline import run  # noqa: E402
-from ebm.validation import theil  # noqa: E402
+from common import DERIVATIVES, provenance, validation  # noqa: E402
 from jsbsim_campaign import fly_campaign, truth_coefficients, write_campaign  # noqa: E402
 
-#: (name, coefficient, variables whose derivatives add up): Cm_q + Cm_alphadot is the sum of two.
-DERIVATIVES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
-    ("Cm_alpha", "Cm", ("alpha",)),
-    ("Cm_de", "Cm", ("de",)),
-    ("Cm_q+Cm_alphadot", "Cm", ("q_hat", "alpha_dot_hat")),
-    ("Cl_p", "Cl", ("p_hat",)),
-    ("Cl_da", "Cl", ("da",)),
-    ("Cl_beta", "Cl", ("beta",)),
-    ("Cn_beta", "Cn", ("beta",)),
-    ("Cn_dr", "Cn", ("dr",)),
-    ("Cn_r", "Cn", ("r_hat",)),
-)
 DERIVATIVE_MIN_SAMPLES = 100
 STATIC_MIN_SAMPLES = 50
 DERIVATIVE_TOLERANCE = 0.30  # relative
@@ -138,35 +124,6 @@ def _share(rows) -> dict:
     return {"hits": hits, "total": n, "share": hits / n if n else float("nan")}
 
 
-def validation(result, name: str) -> dict:
-    """Theil U and R^2 of q and of a_z about its measured mean on maneuver ``name`` (the validation flight)."""
-    sims = {s.name: s for s in result.simulations}
-    vals = {v.maneuver: v for v in result.validation}
-    if name not in sims:
-        return {"maneuver": name, "estimated": False}
-    sim, val = sims[name], vals[name]
-    sh = next(s for s in result.smoothed if s.name == name)
-    out = {"maneuver": name, "estimated": True, "held_out": val.held_out, "stopped_at_s": val.stopped_at,
-           "message": val.message}
-    for ch in ("q", "az"):
-        y = sim.y[:, sim.channels.index(ch)]
-        z = np.asarray(sh.maneuver[ch], dtype=float)
-        ok = np.isfinite(y) & np.isfinite(z)
-        zbar = float(np.mean(z[ok])) if ch == "az" else 0.0
-        e = y[ok] - z[ok]
-        sst = float(np.sum((z[ok] - z[ok].mean()) ** 2))
-        out[ch] = {"theil": theil(y[ok] - zbar, z[ok] - zbar), "r2": 1.0 - float(e @ e) / sst,
-                   "rms": float(np.sqrt(np.mean(e * e))), "about_mean": ch == "az", "samples": int(ok.sum())}
-    return out
-
-
-def _git(*args) -> str | None:
-    try:
-        return subprocess.run(["git", *args], cwd=HERE.parent, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def report(numbers: dict) -> str:
     """The benchmark as a text table."""
     lines = []
@@ -234,10 +191,8 @@ def main(argv=None) -> int:
     limits = {c: campaign.jsbsim.control_range(c) for c in ("de", "da", "dr")}
     cov = campaign.coverage()
     numbers = {
-        "commit": _git("rev-parse", "HEAD") or "unknown",
-        # tracked files changed since that commit (the numbers are of the working tree, not of the commit alone)
-        "uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no")),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        # the commit, and whether tracked files had changed since (the numbers are of the working tree)
+        **provenance(),
         "seed": a.seed,
         "jsbsim_version": campaign.jsbsim.version,
         "campaign": {"maneuvers": len(campaign.maneuvers), "samples": cov["samples"], "alpha_deg": cov["alpha_deg"],
