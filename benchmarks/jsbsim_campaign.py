@@ -128,7 +128,7 @@ if str(HERE.parent) not in sys.path:
 
 from ebm.aircraft import Aircraft, aircraft_from_dict  # noqa: E402
 from ebm.coefficients import body_to_wind  # noqa: E402
-from ebm.flighttest.sensors import DEFAULT_RANGES, presample_filter  # noqa: E402
+from ebm.flighttest.sensors import DEFAULT_RANGES, channel_kind, presample_filter  # noqa: E402
 from ebm.frames import euler_from_quat, quat_from_euler, quat_normalize  # noqa: E402
 from ebm.io import write_aircraft, write_json, write_maneuver_log, write_table  # noqa: E402
 from ebm.maneuver import Maneuver  # noqa: E402
@@ -842,28 +842,10 @@ def _continuous(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def _kind(channel: str) -> str:
-    if channel in ("ax", "ay", "az"):
-        return "accelerometer"
-    if channel in ("pdot", "qdot", "rdot"):
-        return "angular_accelerometer"
-    if channel in ("p", "q", "r"):
-        return "gyro"
-    if channel == "V":
-        return "airspeed"
-    if channel == "h":
-        return "altimeter"
-    if channel in ("de", "da", "dr"):
-        return "control"
-    if channel in ("phi", "theta", "psi"):
-        return channel
-    return "vane"
-
-
 def _sigma(channel: str, s: SensorSettings) -> float:
     base = {"accelerometer": s.accelerometer_sigma, "angular_accelerometer": s.angular_accelerometer_sigma,
             "gyro": s.gyro_sigma, "airspeed": s.airspeed_sigma, "altimeter": s.altimeter_sigma, "control": s.control_sigma,
-            "phi": s.attitude_sigma, "theta": s.attitude_sigma, "psi": s.attitude_sigma, "vane": s.vane_sigma}[_kind(channel)]
+            "phi": s.attitude_sigma, "theta": s.attitude_sigma, "psi": s.attitude_sigma, "vane": s.vane_sigma}[channel_kind(channel)]
     return base * s.noise_scale
 
 
@@ -898,7 +880,7 @@ def sense(rec, sensors: SensorSettings, ac: JSBSimAircraft, calibration, rng) ->
             y = _wrap(y)
         lsb = 0.0
         if sensors.quantization_bits is not None:
-            lo, hi = DEFAULT_RANGES[_kind(k)]
+            lo, hi = DEFAULT_RANGES[channel_kind(k)]
             lsb = (hi - lo) / 2**sensors.quantization_bits
             y = lo + np.round((np.clip(y, lo, hi) - lo) / lsb) * lsb
         channels[k] = y
@@ -1093,22 +1075,18 @@ def _plan(i, name, seed, Vs) -> ManeuverPlan:
         gates = {"pitch": knots(T, lambda tk: _gate_off(tk, [(s - 0.2, s + 7 * unit + 3.0) for s in starts]))}
         return ManeuverPlan(full, "elevator", "elevator 3-2-1-1 inputs near the stall", 1.15 * Vs, h0, psi0, T,
                             inputs={"de": knots(T, fn)}, gates=gates)
-    if name == "aileron-doublet":
+    if name in ("aileron-doublet", "rudder-doublet"):
+        # three doublets (half periods, amplitudes in deg) with the pilot's roll hold off around each
         T = 28.0
         starts = [4.0 + jit(), 12.0 + jit(), 20.0 + jit()]
-        halves, amps = [1.0, 0.8, 0.6], [10.0, -12.0, 14.0]
+        control, description, halves, amps = {
+            "aileron-doublet": ("da", "aileron doublets, rudder fixed", [1.0, 0.8, 0.6], [10.0, -12.0, 14.0]),
+            "rudder-doublet": ("dr", "rudder doublets, aileron fixed", [1.2, 1.0, 0.8], [15.0, -18.0, 20.0]),
+        }[name]
         fn = lambda tk: sum(_doublet(tk, s, h, a * _DEG) for s, h, a in zip(starts, halves, amps))  # noqa: E731
         off = knots(T, lambda tk: _gate_off(tk, [(s - 0.2, s + 2 * h + 2.5) for s, h in zip(starts, halves)]))
-        return ManeuverPlan(full, "lateral", "aileron doublets, rudder fixed", 1.7 * Vs, h0, psi0, T,
-                            inputs={"da": knots(T, fn)}, gates={"roll": off, "yaw": knots(T, lambda tk: 0 * tk)})
-    if name == "rudder-doublet":
-        T = 28.0
-        starts = [4.0 + jit(), 12.0 + jit(), 20.0 + jit()]
-        halves, amps = [1.2, 1.0, 0.8], [15.0, -18.0, 20.0]
-        fn = lambda tk: sum(_doublet(tk, s, h, a * _DEG) for s, h, a in zip(starts, halves, amps))  # noqa: E731
-        off = knots(T, lambda tk: _gate_off(tk, [(s - 0.2, s + 2 * h + 2.5) for s, h in zip(starts, halves)]))
-        return ManeuverPlan(full, "lateral", "rudder doublets, aileron fixed", 1.7 * Vs, h0, psi0, T,
-                            inputs={"dr": knots(T, fn)}, gates={"roll": off, "yaw": knots(T, lambda tk: 0 * tk)})
+        return ManeuverPlan(full, "lateral", description, 1.7 * Vs, h0, psi0, T,
+                            inputs={control: knots(T, fn)}, gates={"roll": off, "yaw": knots(T, lambda tk: 0 * tk)})
     if name == "aileron-rudder-pumping":
         T = 32.0
         f = float(rng.uniform(0.25, 0.32))
@@ -1379,7 +1357,7 @@ def fly_campaign(seed: int = 0, root: str | Path | None = None, model: str = "sg
             ["p", "q", "r", "V"] + [v.name for v in sensors.vanes] + ["h", "de", "da", "dr", "phi", "theta", "psi"]
         log = Maneuver(
             name=plan.name, t=t, channels={k: channels[k] for k in order},
-            units={k: _SI[_kind(k)] for k in order},
+            units={k: _SI[channel_kind(k)] for k in order},
             metadata={"maneuver": plan.name, "description": plan.description, "aircraft": aircraft.name,
                       "trim_seconds": f"{plan.trim_seconds:g}", "sample_rate_hz": f"{sensors.sample_rate_hz:g}",
                       "source": f"JSBSim {ac.version} {ac.model}: benchmarks/jsbsim_campaign.py --seed {seed}"},

@@ -392,83 +392,83 @@ def estimate_noise(problem, estimate_channels, config: NoiseConfig = NoiseConfig
         return change(a.theta[:n_sig], a.image[:n_sig])
 
     tol_gain = config.likelihood_tolerance * max(1.0, current.theta.size / 4.0)
-    A = -np.eye(current.theta.size)  # QN1's approximation of -(J - I)^-1, J the EM map's Jacobian: EM to start
+    identity = -np.eye(current.theta.size)
+    A = identity  # QN1's approximation of -(J - I)^-1, J the EM map's Jacobian: EM to start
     cap = np.concatenate([np.full(n_r, _MAX_LOG_STEP_R), np.full(current.theta.size - n_r, _MAX_LOG_STEP_Q)])
+
+    def qn1_step(cur):
+        """QN1's step from ``cur`` (capped), else the EM step where the secant model misled, else half of it;
+        None where none raises the likelihood.  Updates A by Broyden's (good) inverse update."""
+        nonlocal A
+        g = cur.image - cur.theta
+        step = -A @ g
+        big = float(np.max(np.abs(step) / cap))
+        if big > 1.0:
+            step /= big
+        trial = Pass(cur.theta + step)
+        if not trial.nll < cur.nll and not np.allclose(A, identity):
+            A = identity  # the secant model misled: back to EM
+            trial = Pass(cur.image)
+        if not trial.nll < cur.nll:
+            trial = Pass(cur.theta + 0.5 * (cur.image - cur.theta))
+        if not trial.nll < cur.nll:
+            return None
+        dtheta = trial.theta - cur.theta
+        dg = (trial.image - trial.theta) - g
+        denom = float(dtheta @ A @ dg)
+        if abs(denom) > 1e-12 * float(np.linalg.norm(dtheta) * np.linalg.norm(A @ dg)) and abs(denom) > 0:
+            A = A + np.outer(dtheta - A @ dg, dtheta @ A) / denom
+        return trial
+
+    def squarem_step(cur):
+        """The EM step from ``cur`` (half of it where the extended filter's likelihood fell), then SQUAREM's
+        extrapolation where it raises the likelihood further; None where no EM step raises it."""
+        first = Pass(cur.image)
+        if not first.nll < cur.nll:
+            first = Pass(cur.theta + 0.5 * (cur.image - cur.theta))
+        if not first.nll < cur.nll:
+            return None
+        r = first.theta - cur.theta
+        v = first.image - first.theta - r
+        nv = float(np.linalg.norm(v))
+        alpha = min(-float(np.linalg.norm(r)) / nv, -1.0) if nv > 0 else -1.0
+        if alpha < -1.0 and len(history) <= config.max_iterations:
+            jump = Pass(cur.theta - 2.0 * alpha * r + alpha * alpha * v)
+            if np.isfinite(jump.nll) and jump.nll < first.nll:
+                return jump
+        return first
+
+    qn1 = config.accelerator == "qn1"
+    step = qn1_step if qn1 else squarem_step
     gain = float("nan")  # no step taken yet
     while not message:
         if len(history) > config.max_iterations:
             message = (f"not converged in {len(history) - 1} iterations (last likelihood gain {gain:.3g}, largest "
                        f"change of a measurement sigma {100 * sigma_change(current):.2g} %)")
             break
-        if config.accelerator == "qn1":
-            previous = current
-            try:
-                g = current.image - current.theta
-                step = -A @ g
-                big = float(np.max(np.abs(step) / cap))
-                if big > 1.0:
-                    step /= big
-                trial = Pass(current.theta + step)
-                if not trial.nll < current.nll and not np.allclose(A, -np.eye(A.shape[0])):
-                    A = -np.eye(A.shape[0])  # the secant model misled: back to EM
-                    trial = Pass(current.image)
-                if not trial.nll < current.nll:
-                    trial = Pass(current.theta + 0.5 * (current.image - current.theta))
-                if not trial.nll < current.nll:
-                    converged = True
-                    message = (f"converged in {len(history) - 1} iterations (no EM step raises the likelihood any "
-                               f"more; largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
-                    break
-                dtheta = trial.theta - current.theta
-                dg = (trial.image - trial.theta) - g
-                denom = float(dtheta @ A @ dg)
-                if abs(denom) > 1e-12 * float(np.linalg.norm(dtheta) * np.linalg.norm(A @ dg)) and abs(denom) > 0:
-                    A = A + np.outer(dtheta - A @ dg, dtheta @ A) / denom  # Broyden's (good) inverse update
-                current = trial
-            except FilterError as e:
-                message = (f"stopped after {len(history) - 1} iterations: the filter failed with the next values "
-                           f"({e}); the best values kept")
-                break
-            if current.nll < best.nll:
-                best = current
-            gain = previous.nll - current.nll
-            # the gain the next step promises on the secant model: 1/2 g^T (-A (M(theta) - theta))
-            promised = 0.5 * float(current.grad @ (-A @ (current.image - current.theta)))
-            if gain < tol_gain and promised < tol_gain and sigma_change(current) < config.tolerance:
-                converged = True
-                message = (f"converged in {len(history) - 1} iterations (likelihood gain {gain:.3g}, next step's "
-                           f"{promised:.3g}; largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
-            continue
+        previous = current
         try:
-            previous = current
-            first = Pass(current.image)  # the EM step
-            if not first.nll < current.nll:  # the extended filter's likelihood fell: half the step, once
-                first = Pass(current.theta + 0.5 * (current.image - current.theta))
-            if not first.nll < current.nll:
-                converged = True
-                message = (f"converged in {len(history) - 1} iterations (no EM step raises the likelihood any more; "
-                           f"largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
-                break
-            current = first
-            r = first.theta - previous.theta
-            v = first.image - first.theta - r
-            nv = float(np.linalg.norm(v))
-            alpha = min(-float(np.linalg.norm(r)) / nv, -1.0) if nv > 0 else -1.0
-            if alpha < -1.0 and len(history) <= config.max_iterations:  # SQUAREM's extrapolation
-                jump = Pass(previous.theta - 2.0 * alpha * r + alpha * alpha * v)
-                if np.isfinite(jump.nll) and jump.nll < first.nll:
-                    current = jump
+            following = step(current)
         except FilterError as e:
             message = (f"stopped after {len(history) - 1} iterations: the filter failed with the next values ({e}); "
                        f"the best values kept")
             break
+        if following is None:
+            converged = True
+            message = (f"converged in {len(history) - 1} iterations (no EM step raises the likelihood any more; "
+                       f"largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
+            break
+        current = following
         if current.nll < best.nll:
             best = current
         gain = previous.nll - current.nll
-        if gain < tol_gain and sigma_change(current) < config.tolerance:
+        # QN1: the gain the next step promises on the secant model, 1/2 g^T (-A (M(theta) - theta))
+        promised = 0.5 * float(current.grad @ (-A @ (current.image - current.theta))) if qn1 else -np.inf
+        if gain < tol_gain and promised < tol_gain and sigma_change(current) < config.tolerance:
             converged = True
-            message = (f"converged in {len(history) - 1} iterations (likelihood gain {gain:.3g}, largest change of a "
-                       f"measurement sigma {100 * sigma_change(current):.2g} %)")
+            message = (f"converged in {len(history) - 1} iterations (likelihood gain {gain:.3g}"
+                       + (f", next step's {promised:.3g};" if qn1 else ",")
+                       + f" largest change of a measurement sigma {100 * sigma_change(current):.2g} %)")
     estimate = NoiseEstimate(
         channels=tuple(problem.channels), sigma_start=np.sqrt(r0), sigma=np.sqrt(np.diag(best.problem.model.R)),
         estimated=est, process_states=tuple(problem.layout.names[i] for i in gi), q_start=q0,

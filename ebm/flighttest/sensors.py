@@ -32,7 +32,8 @@ from scipy import signal
 from ..aircraft import Aircraft
 from ..frames import euler_from_quat, quat_normalize
 
-__all__ = ["SensorModel", "Sensed", "draw_calibration", "true_signals", "presample_filter", "sense", "DEFAULT_RANGES"]
+__all__ = ["SensorModel", "Sensed", "draw_calibration", "true_signals", "presample_filter", "sense", "DEFAULT_RANGES",
+           "channel_kind"]
 
 #: ADC full-scale range per channel kind (SI): the paper biased and amplified each sensor to its range.
 DEFAULT_RANGES: Mapping[str, tuple[float, float]] = FrozenMap({
@@ -162,7 +163,8 @@ def presample_filter(t: np.ndarray, x: np.ndarray, cutoff_hz: float) -> np.ndarr
     return signal.lfilter(bd, ad, x, zi=zi)[0]
 
 
-def _kind(channel: str, aircraft: Aircraft) -> str:
+def channel_kind(channel: str, controls=("de", "da", "dr")) -> str:
+    """The sensor kind of a log channel (a key of :data:`DEFAULT_RANGES`): ``controls`` are the control channels."""
     if channel in ("ax", "ay", "az"):
         return "accelerometer"
     if channel in ("pdot", "qdot", "rdot"):
@@ -173,7 +175,7 @@ def _kind(channel: str, aircraft: Aircraft) -> str:
         return "airspeed"
     if channel == "h":
         return "altimeter"
-    if channel in aircraft.controls:
+    if channel in controls:
         return "control"
     if channel in ("phi", "theta", "psi"):
         return channel
@@ -182,7 +184,7 @@ def _kind(channel: str, aircraft: Aircraft) -> str:
 
 def _sigma(channel: str, aircraft: Aircraft, model: SensorModel) -> float:
     s = aircraft.sensors
-    kind = _kind(channel, aircraft)
+    kind = channel_kind(channel, aircraft.controls)
     base = {
         "accelerometer": s.accelerometer_sigma, "angular_accelerometer": s.angular_accelerometer_sigma_or_default,
         "gyro": s.gyro_sigma, "airspeed": s.airspeed_sigma, "altimeter": s.altimeter_sigma,
@@ -223,7 +225,7 @@ def sense(hist, true_aircraft: Aircraft, file_aircraft: Aircraft, calibration, m
             y = (y + np.pi) % (2.0 * np.pi) - np.pi
         lsb = 0.0
         if model.quantization_bits is not None:
-            lo, hi = model.ranges[_kind(k, file_aircraft)]
+            lo, hi = model.ranges[channel_kind(k, file_aircraft.controls)]
             lsb = (hi - lo) / 2**model.quantization_bits
             clipped[k] = int(np.count_nonzero((y < lo) | (y > hi)))
             y = lo + np.round((np.clip(y, lo, hi) - lo) / lsb) * lsb
