@@ -497,22 +497,7 @@ def _filter(source: str, d: Any, layout: StateLayout) -> Mapping[str, Any]:
             raise AircraftError(f"{source}: filter.estimate_noise = {json_like(v)}: must be \"auto\", true or false")
         out["estimate_noise"] = v
     if "calibrations" in d:
-        v = d["calibrations"]
-        if not isinstance(v, (list, tuple)) or not all(isinstance(c, str) for c in v):
-            raise AircraftError(f"{source}: filter.calibrations = {json_like(v)}: must be a list of calibration names")
-        states = []
-        for c in v:
-            if c in CALIBRATION_GROUPS:
-                states.extend(CALIBRATION_GROUPS[c])
-            elif c in SENSOR_CALIBRATIONS:
-                states.append(c)
-            else:
-                hint = ("; the gyro biases b_p, b_q, b_r are always estimated" if c in ("gyro_bias", "p_bias", "q_bias", "r_bias")
-                        else "; the filter cannot estimate the scale factors of accelerometers and gyros (ebm.states): "
-                             "the data compatibility check does" if "scale" in c else "")
-                raise AircraftError(f"{source}: filter.calibrations: unknown calibration '{c}'{hint} (groups: "
-                                    f"{', '.join(CALIBRATION_GROUPS)}; or state names such as ax_bias, p_scale)")
-        out["calibrations"] = tuple(x for x in SENSOR_CALIBRATIONS if x in states)
+        out["calibrations"] = layout.sensor_cal  # parsed before the layout (_calibrations)
     if "compatibility" in d:
         out["compatibility"] = _compatibility(source, d["compatibility"])
     if "noise_iterations" in d:
@@ -589,15 +574,24 @@ def compatibility_config(aircraft: Aircraft):
     return CompatibilityConfig(**dict(kw))
 
 
-def _calibration_states(filter_d) -> list[str]:
-    """The state names of a raw ``filter.calibrations`` (its groups expanded; unknown names left to ``_filter``)."""
-    raw = filter_d.get("calibrations", []) if isinstance(filter_d, Mapping) else []
-    if not isinstance(raw, (list, tuple)):
-        return []
-    out = []
-    for c in raw:
-        out.extend(CALIBRATION_GROUPS.get(c, (c,)) if isinstance(c, str) else ())
-    return [c for c in out if c in SENSOR_CALIBRATIONS]
+def _calibrations(source: str, v: Any) -> tuple[str, ...]:
+    """``filter.calibrations``: the state names it asks for (groups expanded), in the order of
+    :data:`ebm.states.SENSOR_CALIBRATIONS`."""
+    if not isinstance(v, (list, tuple)) or not all(isinstance(c, str) for c in v):
+        raise AircraftError(f"{source}: filter.calibrations = {json_like(v)}: must be a list of calibration names")
+    states = []
+    for c in v:
+        if c in CALIBRATION_GROUPS:
+            states.extend(CALIBRATION_GROUPS[c])
+        elif c in SENSOR_CALIBRATIONS:
+            states.append(c)
+        else:
+            hint = ("; the gyro biases b_p, b_q, b_r are always estimated" if c in ("gyro_bias", "p_bias", "q_bias", "r_bias")
+                    else "; the filter cannot estimate the scale factors of accelerometers and gyros (ebm.states): "
+                         "the data compatibility check does" if "scale" in c else "")
+            raise AircraftError(f"{source}: filter.calibrations: unknown calibration '{c}'{hint} (groups: "
+                                f"{', '.join(CALIBRATION_GROUPS)}; or state names such as ax_bias, V_scale)")
+    return tuple(x for x in SENSOR_CALIBRATIONS if x in states)
 
 
 def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
@@ -655,8 +649,10 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
     notes = d.get("notes", {})
     if not isinstance(notes, Mapping) or not all(isinstance(v, str) for v in notes.values()):
         raise AircraftError(f"{source}: notes = {json_like(notes)}: must be an object of text values")
-    layout = StateLayout(vanes=tuple(v.name for v in sensors.vanes),
-                         sensor_cal=tuple(_calibration_states(d.get("filter", {}))))
+    raw_filter = d.get("filter", {})
+    calibrations = (_calibrations(source, raw_filter["calibrations"])
+                    if isinstance(raw_filter, Mapping) and "calibrations" in raw_filter else ())
+    layout = StateLayout(vanes=tuple(v.name for v in sensors.vanes), sensor_cal=calibrations)
     return Aircraft(
         name=name.strip(),
         mass=_number(source, d["mass"], "mass", positive=True),
@@ -671,7 +667,7 @@ def aircraft_from_dict(d: Any, source: str = "aircraft file") -> Aircraft:
         controls=tuple(controls),
         subspaces=_subspaces(source, d.get("subspaces", {})),
         notes=FrozenMap(dict(notes)),
-        filter=_filter(source, d.get("filter", {}), layout),
+        filter=_filter(source, raw_filter, layout),
     )
 
 

@@ -711,8 +711,7 @@ def _estimate(args) -> int:
             + "  ".join(_calibration_text(c) for c in sh.calibrations()))
         if sh.noise is not None:
             n = sh.noise
-            say(f"  noise estimated from the log ({n.message}): "
-                + "  ".join(f"{c} {_in_display_unit(c, s_)}" for c, s_, e in zip(n.channels, n.sigma, n.estimated) if e))
+            say(f"  noise estimated from the log ({n.message}): {_noise_text(n)}")
     progress.close()
     say(f"\n{len(paths) - failed} of {len(paths)} maneuvers smoothed; results in {out}")
     return 1 if failed else 0
@@ -736,6 +735,12 @@ def _in_display_unit(channel: str, sigma: float) -> str:
     q = channel_quantity(channel)
     v, unit = _display(sigma, SI_UNIT[q] if q else "")
     return f"{v:.3g} {unit}".rstrip()
+
+
+def _noise_text(noise) -> str:
+    """The estimated sigmas of a :class:`~ebm.noise.NoiseEstimate` for the terminal, in display units."""
+    return "  ".join(f"{c} {_in_display_unit(c, s_)}" for c, s_, e in zip(noise.channels, noise.sigma, noise.estimated)
+                     if e)
 
 
 def _calibration_text(c) -> str:
@@ -870,7 +875,7 @@ def _maneuver_summary(result, say) -> None:
             continue
         status = "held out (validated only)" if name in result.holdout else "modeled"
         if name in warned:
-            status += f"; kept, but {warned[name].split('; innovations')[0].replace('healthy but ', '')}"
+            status += f"; kept, but {smoothed[name].health.excursion_text}"
         say(f"  {name:24s} {status}")
     for check in result.compatibility:
         res = check.result
@@ -878,10 +883,8 @@ def _maneuver_summary(result, say) -> None:
             say(f"data compatibility check of {check.aircraft}: not made ("
                 + "; ".join(f"{n}: {r}" for n, r in check.excluded) + ")")
             continue
-        applied = [p for p in res.parameters.values() if p.estimated and p.separable and p.value != 0.0
-                   and not p.quantity.endswith("0")]
-        withheld = [p.name for p in res.parameters.values() if p.estimated and not p.separable
-                    and not p.quantity.endswith("0")]
+        applied = [p for p in res.parameters.values() if p.estimated and p.applied]
+        withheld = [p.name for p in res.parameters.values() if p.estimated and not p.separable and not p.initial_state]
         say(f"data compatibility check of {check.aircraft} over {len(res.maneuvers)} maneuvers ({res.status.value}, "
             f"compatibility.json); applied to the logs: "
             + ", ".join(f"{p.name} {_display(p.value, p.unit)[0]:+.3g}+-{_display(p.standard_error, p.unit)[0]:.2g} "
@@ -892,8 +895,7 @@ def _maneuver_summary(result, say) -> None:
     noisy = [sh for sh in result.smoothed if sh.noise is not None]
     if noisy:
         say(f"noise estimated from the logs in {len(noisy)} maneuvers (noise.json); e.g. {noisy[0].name}: "
-            + "  ".join(f"{c} {_in_display_unit(c, s_)}" for c, s_, e in
-                        zip(noisy[0].noise.channels, noisy[0].noise.sigma, noisy[0].noise.estimated) if e))
+            f"{_noise_text(noisy[0].noise)}")
     say("")
 
 

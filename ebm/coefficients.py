@@ -32,6 +32,7 @@ from .aircraft import Aircraft
 from .atmosphere import density
 from .dynamics import DynamicsParams, coefficients_from_specific, engine_loads, f, specific_moments_from_rates
 from .frozen import FrozenMap
+from .units import UnitError, to_si
 
 __all__ = ["CoefficientHistory", "coefficient_history", "body_to_wind", "wind_to_body", "engine_thrust", "engine_load_history",
            "COEFFICIENTS", "LATERAL_ODD"]
@@ -81,8 +82,6 @@ def engine_thrust(maneuver, aircraft: Aircraft) -> np.ndarray | None:
     ThrustError
         A channel missing, in a unit that is not a force, or with missing samples.
     """
-    from .units import UnitError, to_si
-
     if not aircraft.engines:
         return None
     cols = []

@@ -428,6 +428,17 @@ class Parameter:
     unit: str
     estimated: bool
 
+    @property
+    def initial_state(self) -> bool:
+        """An initial state of a segment (``u0`` ...): a nuisance parameter, never reported as a calibration."""
+        return self.quantity.endswith("0") and self.quantity[:-1] in STATE_NAMES
+
+    @property
+    def applied(self) -> bool:
+        """Whether :meth:`CompatibilityResult.corrected` takes it out of the logs: a sensor error (not an initial
+        state or the wind) with a nonzero value, separable where it was estimated."""
+        return not _is_state(self.quantity) and self.value != 0.0 and (self.separable or not self.estimated)
+
 
 @dataclass(frozen=True)
 class ManeuverFit:

@@ -105,17 +105,31 @@ class Health:
     nis_window: np.ndarray  # (N, m) per channel, summed over the trailing window
     nonwhite_channels: tuple[str, ...] = ()  # channels whose innovations are far from white
     excursions: tuple[Excursion, ...] = ()
+    max_excursion_seconds: float = 2.0  # the length an excursion must exceed to be listed [s]
 
     @property
     def outside_bounds(self) -> bool:
         """Kept, but with windows outside the bounds (:attr:`excursions`)."""
         return not self.diverged and bool(self.excursions)
 
+    @property
+    def excursion_text(self) -> str:
+        """The listed excursions in words ('outside its bounds for more than 2 s in p from t = ...'); '' without."""
+        return _excursion_text(self.excursions, self.max_excursion_seconds)
+
     def channel_health(self, name: str) -> ChannelHealth:
         for c in self.channels:
             if c.channel == name:
                 return c
         raise KeyError(name)
+
+
+def _excursion_text(excursions, max_seconds: float) -> str:
+    if not excursions:
+        return ""
+    return (f"outside its bounds for more than {max_seconds:g} s in "
+            + "; ".join(f"{e.channel} from t = {e.start:.2f} s for {e.seconds:.2f} s" for e in excursions)
+            + " (estimates there less trustworthy)")
 
 
 def _runs(mask: np.ndarray):
@@ -216,12 +230,11 @@ def assess(result: FilterResult, channels, config: HealthConfig = HealthConfig()
     else:
         excursions = tuple(Excursion(c, b, s) for c, b, s, _ in sorted(long_runs, key=lambda r: r[1]))
         if excursions:
-            message = ("healthy but outside its bounds for more than " + limit + " in " +
-                       "; ".join(f"{e.channel} from t = {e.start:.2f} s for {e.seconds:.2f} s" for e in excursions) +
-                       " (estimates there less trustworthy)")
+            message = "healthy but " + _excursion_text(excursions, config.max_excursion_seconds)
         else:
             message = f"healthy: no channel out of its chi-square bound for more than {limit}"
     if nonwhite_channels:
         message += f"; innovations far from white in {', '.join(nonwhite_channels)}"
     return Health(diverged, worst[1] if diverged else None, worst[2] if diverged else None, message,
-                  tuple(chans), result.nis.copy(), win, tuple(nonwhite_channels), excursions)
+                  tuple(chans), result.nis.copy(), win, tuple(nonwhite_channels), excursions,
+                  config.max_excursion_seconds)

@@ -34,7 +34,7 @@ from functools import partial
 
 import numpy as np
 
-from .aircraft import Aircraft, AircraftError, for_maneuver
+from .aircraft import Aircraft, AircraftError, compatibility_config, for_maneuver
 from .coefficients import CoefficientHistory, ThrustError, coefficient_history
 from .estimation import EstimationError, SmoothedHistory, Tuning, estimate, tuning_for
 from .maneuver import Maneuver
@@ -227,17 +227,16 @@ def _run(maneuvers, aircraft, holdout, tuning, config, progress, inputs, mapper=
 def _compatibility(maneuvers, aircraft, own, say):
     """The maneuvers with the data compatibility check's corrections, per aircraft that asks for it, and the
     checks made."""
-    from .aircraft import compatibility_config
-
     groups: dict = {}  # one instrumentation: the same sensors (mass properties may differ per maneuver)
     for k, m in enumerate(maneuvers):
         ac = own.get(m.name, aircraft)
-        if compatibility_config(ac) is not None:
-            groups.setdefault((ac.sensors, compatibility_config(ac)), (ac, []))[1].append(k)
+        config = compatibility_config(ac)
+        if config is not None:
+            groups.setdefault((ac.sensors, config), (ac, config, []))[2].append(k)
     out, checks = list(maneuvers), []
-    for ac, ks in groups.values():
+    for ac, config, ks in groups.values():
         say("compatibility", f"{len(ks)} maneuvers", 0, 1)
-        check, corrected = check_and_correct([maneuvers[k] for k in ks], ac, compatibility_config(ac))
+        check, corrected = check_and_correct([maneuvers[k] for k in ks], ac, config)
         checks.append(check)
         for k, m in zip(ks, corrected):
             out[k] = m

@@ -888,9 +888,9 @@ def compatibility_table(checks) -> dict:
                 notes=list(res.notes),
                 parameters={p.name: {"value": p.value, "standard_error": p.standard_error, "cramer_rao": p.cramer_rao,
                                      "unit": p.unit, "separable": p.separable, "reason": p.reason,
-                                     "applied": p.separable and p.value != 0.0,
+                                     "applied": p.applied,
                                      "correlated": [{"with": n, "correlation": v} for n, v in p.correlated]}
-                            for p in res.parameters.values() if p.estimated and not p.quantity.endswith("0")},
+                            for p in res.parameters.values() if p.estimated and not p.initial_state},
                 residual_rms={k: float(v) for k, v in res.rms.items()})
         out.append(entry)
     return {"format": "ebm-compatibility/1", "checks": out}
