@@ -204,10 +204,7 @@ class Sensors:
 
     def sensor_of(self, channel: str) -> str:
         """The sensor (a key of :attr:`auto_sigma`) that measures ``channel``."""
-        for sensor, chans in _SENSOR_CHANNELS.items():
-            if channel in chans:
-                return sensor
-        return channel  # a vane
+        return sensor_of(channel)
 
     @property
     def angular_accelerometer_sigma_or_default(self) -> float:
@@ -367,6 +364,15 @@ _SENSOR_CHANNELS: Mapping[str, tuple[str, ...]] = FrozenMap({
     "accelerometer": ("ax", "ay", "az"), "angular_accelerometer": ("pdot", "qdot", "rdot"),
     "gyro": ("p", "q", "r"), "airspeed": ("V",), "altimeter": ("h",), "attitude": ("phi", "theta", "psi"),
 })
+
+
+def sensor_of(channel: str) -> str:
+    """The sensor section of the aircraft file ("accelerometer", "gyro", ...) that measures ``channel``; a vane's
+    own name for a vane."""
+    for sensor, chans in _SENSOR_CHANNELS.items():
+        if channel in chans:
+            return sensor
+    return channel
 
 
 def _sigma(source: str, d: dict, path: str, default: float, auto: list, name: str) -> float:

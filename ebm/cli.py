@@ -20,6 +20,7 @@ from .io import write_report
 from .progress import Progress
 from .regression import RegressionConfig
 from .threads import one_blas_thread
+from .units import display
 
 __all__ = ["main", "build_parser"]
 
@@ -717,23 +718,13 @@ def _estimate(args) -> int:
     return 1 if failed else 0
 
 
-#: SI units shown in others on the terminal: (factor, unit)
-_DISPLAY_UNITS = {"rad": (180 / math.pi, "deg"), "rad/s": (180 / math.pi, "deg/s"), "rad/s^2": (180 / math.pi, "deg/s^2"),
-                  "-": (100.0, "%")}
-
-
-def _display(value: float, unit: str) -> tuple[float, str]:
-    factor, shown = _DISPLAY_UNITS.get(unit, (1.0, unit))
-    return value * factor, shown
-
-
 def _in_display_unit(channel: str, sigma: float) -> str:
     """A channel's noise sigma in the unit a user reads it in (deg, deg/s, ... for angles)."""
     from .maneuver import channel_quantity
     from .units import SI_UNIT
 
     q = channel_quantity(channel)
-    v, unit = _display(sigma, SI_UNIT[q] if q else "")
+    v, unit = display(sigma, SI_UNIT[q] if q else "")
     return f"{v:.3g} {unit}".rstrip()
 
 
@@ -745,8 +736,8 @@ def _noise_text(noise) -> str:
 
 def _calibration_text(c) -> str:
     """One calibration for the terminal: value +- standard error in display units, '?' when not separable."""
-    v, unit = _display(c.value, c.unit)
-    s_, _ = _display(c.sigma, c.unit)
+    v, unit = display(c.value, c.unit)
+    s_, _ = display(c.sigma, c.unit)
     return f"{c.name} {v:+.3g}+-{s_:.2g} {unit}" + ("" if c.separable else "?")
 
 
@@ -887,8 +878,8 @@ def _maneuver_summary(result, say) -> None:
         withheld = [p.name for p in res.parameters.values() if p.estimated and not p.separable and not p.initial_state]
         say(f"data compatibility check of {check.aircraft} over {len(res.maneuvers)} maneuvers ({res.status.value}, "
             f"compatibility.json); applied to the logs: "
-            + ", ".join(f"{p.name} {_display(p.value, p.unit)[0]:+.3g}+-{_display(p.standard_error, p.unit)[0]:.2g} "
-                        f"{_display(p.value, p.unit)[1]}" for p in applied)
+            + ", ".join(f"{p.name} {display(p.value, p.unit)[0]:+.3g}+-{display(p.standard_error, p.unit)[0]:.2g} "
+                        f"{display(p.value, p.unit)[1]}" for p in applied)
             + (f"; not separable, not applied: {', '.join(withheld)}" if withheld else ""))
         for n, r in check.excluded:
             say(f"  {n}: left out of the check ({r}); estimated as recorded")

@@ -23,10 +23,14 @@ else the aircraft file's ``filter.trim_seconds``, else 2 s):
   derivatives zero;
 * calibration states zero.
 
-Tuning, fixed for all maneuvers as in the paper (:class:`Tuning`):
+Tuning (:class:`Tuning`), the same for all maneuvers as in the paper but for the noise a sensor's
+``"auto"`` sigma leaves to each maneuver's own log:
 
 * ``P0`` diagonal with the standard deviations of :data:`DEFAULT_INITIAL_SIGMA`;
-* ``R`` diagonal, the aircraft file's sensor sigmas squared;
+* ``R`` diagonal, the aircraft file's sensor sigmas squared (``filter.measurement_sigma`` per channel
+  over them); a sensor whose sigma is ``"auto"`` (or not given) has its channels' noise estimated from
+  the maneuver itself, with the Gauss-Markov and model-noise densities (:mod:`ebm.noise`,
+  :func:`noise_plan`);
 * ``Q`` diagonal.  The Gauss-Markov blocks get their noise on the second
   derivative with spectral density ``sigma^2 dt (2 pi f_b)^6``: for a triple
   integrator measured with noise sigma every dt this makes the filter's
@@ -42,9 +46,9 @@ fraction of the time) wherever that supports the model, which is every model thi
 :func:`ebm.smoother.mbf_smoother` instead.
 
 Every default can be overridden per state name in the aircraft file's
-``filter`` section (``initial_sigma``, ``process_noise``, ``rk4_substeps``,
-``trim_seconds``; the health check's ``health_window_seconds`` and
-``divergence_seconds``).
+``filter`` section (``initial_sigma``, ``process_noise``, ``measurement_sigma``, ``rk4_substeps``,
+``trim_seconds``; the noise estimation's ``estimate_noise`` and ``noise_iterations``; the health
+check's ``health_window_seconds``, ``divergence_seconds`` and ``divergence_share``).
 
 The paper's filter measures no attitude.  With ``use_attitude_reference``
 (``filter`` section, default false) a log's ``phi theta psi`` are measured
@@ -63,7 +67,7 @@ from .frozen import FrozenMap
 import numpy as np
 
 from . import dynamics, measurements
-from .aircraft import Aircraft
+from .aircraft import Aircraft, sensor_of
 from .ekf import EKFModel, FilterError, FilterResult, ekf
 from .frames import quat_from_euler
 from .health import Health, HealthConfig, assess
@@ -99,11 +103,6 @@ DEFAULT_INITIAL_SIGMA: Mapping[str, float] = FrozenMap({
     "airspeed_scale": 0.05,  # [-]
     "attitude_bias": 0.01,  # [rad] 0.6 deg
 })
-
-#: the group of each further calibration's channel, for its P0 sigma (DEFAULT_INITIAL_SIGMA)
-_CAL_GROUP = {"ax": "accelerometer", "ay": "accelerometer", "az": "accelerometer", "pdot": "angular_accelerometer",
-              "qdot": "angular_accelerometer", "rdot": "angular_accelerometer", "p": "gyro", "q": "gyro", "r": "gyro",
-              "V": "airspeed", "phi": "attitude", "theta": "attitude"}
 
 #: Process-noise spectral densities of the non-Gauss-Markov states (model error), SI per second.
 DEFAULT_MODEL_NOISE: Mapping[str, float] = FrozenMap({
@@ -173,7 +172,7 @@ def _group(name: str) -> str:
             return ("force" if base in "XYZ" else "moment") + suffix
     cal = sensor_calibration(name)
     if cal is not None:
-        return f"{_CAL_GROUP[cal[0]]}_{cal[1]}"
+        return f"{sensor_of(cal[0])}_{cal[1]}"
     if name.startswith("b_"):
         return "gyro_bias"
     if name.endswith("_scale"):
@@ -192,9 +191,12 @@ def _P0(layout: StateLayout, tuning: Tuning) -> np.ndarray:
 def _Q(layout: StateLayout, aircraft: Aircraft, tuning: Tuning, dt: float) -> np.ndarray:
     s = aircraft.sensors
 
+    override = {**aircraft.filter.get("measurement_sigma", {}), **tuning.measurement_sigma}  # as measurement_model
+
     def sensor_sigma(channels, default):
-        """The sigma of a sensor's channels where the tuning gives them all (their RMS), else ``default``."""
-        given = [tuning.measurement_sigma[c] for c in channels if c in tuning.measurement_sigma]
+        """The RMS sigma of those of a sensor's channels the tuning or the file's ``filter.measurement_sigma``
+        gives, else ``default``."""
+        given = [override[c] for c in channels if c in override]
         return float(np.sqrt(np.mean(np.square(given)))) if given else default
 
     sigma_force = sensor_sigma(("ax", "ay", "az"), s.accelerometer_sigma)
@@ -402,6 +404,17 @@ class EstimationProblem:
     measurement_model: measurements.MeasurementModel | None = None
 
 
+def _filter_channels(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The measurement channels the filter uses on ``maneuver`` and those it leaves out for having no finite
+    sample (a channel without a single value carries no information: left out, and said so)."""
+    try:
+        available = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
+    except ValueError as e:
+        raise EstimationError(f"{maneuver.name}: {e}") from None
+    channels = tuple(c for c in available if np.isfinite(maneuver[c]).any())
+    return channels, tuple(c for c in available if c not in channels)
+
+
 def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | None = None) -> EstimationProblem:
     """The filter's model, measurements and prior for ``maneuver`` (module docstring); :func:`estimate`
     runs the filter and smoother on it.
@@ -413,13 +426,7 @@ def estimation_problem(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning | 
     """
     tuning = tuning_for(aircraft) if tuning is None else tuning
     dt = float(np.median(np.diff(maneuver.t))) if maneuver.n > 1 else 0.0
-    try:
-        available = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
-    except ValueError as e:
-        raise EstimationError(f"{maneuver.name}: {e}") from None
-    # a channel without a single value carries no information: left out, and said so
-    channels = tuple(c for c in available if np.isfinite(maneuver[c]).any())
-    dropped = tuple(c for c in available if c not in channels)
+    channels, dropped = _filter_channels(maneuver, aircraft, tuning)
     layout = aircraft.layout
     mm = measurements.measurement_model(aircraft, channels, layout, sigma=tuning.measurement_sigma)
     dp = mm.dynamics
@@ -523,8 +530,8 @@ def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[
     """What :func:`estimate` does about the noise of ``maneuver`` (:mod:`ebm.noise`): the starting sigma of
     every channel whose sensor's sigma is "auto" (the white-noise level of its samples, or the default
     where they show none) and the channels whose sigma is estimated; with them the process densities of
-    the Gauss-Markov forces and moments and of any random-walk calibration are (but those the tuning's
-    ``process_noise`` names).
+    :func:`ebm.noise.process_indices` are (the Gauss-Markov forces and moments, u v w z, any random-walk
+    calibration; but those the tuning's ``process_noise`` names).
 
     A channel the tuning's ``measurement_sigma`` or the file's ``filter.measurement_sigma`` gives is not
     "auto".  ``estimate_noise`` "auto" estimates the auto channels and, when there are any, the
@@ -532,11 +539,7 @@ def noise_plan(maneuver: Maneuver, aircraft: Aircraft, tuning: Tuning) -> tuple[
     """
     s = aircraft.sensors
     given = set(aircraft.filter.get("measurement_sigma", {})) | set(tuning.measurement_sigma)
-    try:
-        channels = measurements.measurement_channels(aircraft, maneuver.channels, attitude=tuning.use_attitude_reference)
-    except ValueError as e:
-        raise EstimationError(f"{maneuver.name}: {e}") from None
-    channels = [c for c in channels if np.isfinite(maneuver[c]).any()]
+    channels, _ = _filter_channels(maneuver, aircraft, tuning)
     auto = [c for c in channels if s.sensor_of(c) in s.auto_sigma and c not in given]
     start = {}
     for c in auto:

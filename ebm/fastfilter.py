@@ -155,9 +155,9 @@ assert _G0 == _NK and _C0 == _G1 and _NGM * _GMO == _NG, "the kernel's blocks K,
 _AX, _AY, _AZ, _PDOT, _QDOT, _RDOT, _PM, _QM, _RM, _VM, _ALPHA, _BETA, _HM, _PHI, _THETA, _PSI = range(16)
 _CODES = {"ax": _AX, "ay": _AY, "az": _AZ, "pdot": _PDOT, "qdot": _QDOT, "rdot": _RDOT,
           "p": _PM, "q": _QM, "r": _RM, "V": _VM, "h": _HM, "phi": _PHI, "theta": _THETA, "psi": _PSI}
-#: the most non-zeros of one row of H (an accelerometer with its further calibrations: p q r L M N, the
-#: force, scale, bias; a vane: u v w p q r, scale, bias)
-_H_WIDTH = 9
+#: the most non-zeros of one row of H (an accelerometer with its bias: p q r L M N, the force, the bias; a
+#: vane or the airspeed: u v w p q r, scale, bias)
+_H_WIDTH = 8
 
 #: relative agreement the model check asks of the callbacks and the kernel's f, F, h, H
 _CHECK_TOLERANCE = 1e-9
@@ -1467,6 +1467,8 @@ def kernel_model(mm: MeasurementModel) -> KernelModel:
         else:
             raise ValueError(f"channel '{ch}' is not one the kernel knows")
         cols = _h_pattern(int(kind[i]), cal[i])
+        if len(cols) > _H_WIDTH:
+            raise ValueError(f"channel '{ch}' has {len(cols)} non-zeros in H, the kernel at most {_H_WIDTH}")
         hcol[i, : len(cols)] = cols
     return KernelModel(
         cst=np.array([c.C1, c.C2, c.C4, c.C5, c.C6, c.C8, c.C9, c.C11, dp.g], dtype=float),

@@ -23,6 +23,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from . import __version__
+from .units import display
 
 __all__ = ["report_facts", "render_report", "count_colour", "theil_colour"]
 
@@ -122,16 +123,6 @@ def report_facts(result, coefficients: dict, validation: dict, diagnosis: dict |
     }
 
 
-#: SI units shown on the page in the units a flight-test engineer reads: (factor, unit)
-_SHOWN = {"rad": (180 / math.pi, "deg"), "rad/s": (180 / math.pi, "deg/s"), "rad/s^2": (180 / math.pi, "deg/s^2"),
-          "-": (100.0, "%")}
-
-
-def _shown(value, unit: str) -> tuple[float | None, str]:
-    factor, shown = _SHOWN.get(unit, (1.0, unit))
-    return (None if value is None else float(value) * factor), shown
-
-
 def _noise_rows(noise: dict | None) -> list[dict]:
     """The noise section's rows: per maneuver, each channel's sigma (display units; estimated ones marked),
     the bandwidth factors of the force and moment processes, the likelihood gain, and the calibrations."""
@@ -139,19 +130,20 @@ def _noise_rows(noise: dict | None) -> list[dict]:
     for m in (noise or {}).get("maneuvers", []):
         chans = []
         for c, ch in m["channels"].items():
-            v, unit = _shown(ch["sigma"], ch["unit"])
-            v0, _ = _shown(ch.get("sigma_start"), ch["unit"])
+            v, unit = display(ch["sigma"], ch["unit"])
+            v0, _ = display(ch.get("sigma_start"), ch["unit"])
             chans.append({"channel": c, "sigma": v, "start": v0, "unit": unit, "estimated": ch["estimated"]})
         cals = []
         for name, c in m["calibrations"].items():
-            v, unit = _shown(c["value"], c["unit"])
-            s_, _ = _shown(c["sigma"], c["unit"])
+            v, unit = display(c["value"], c["unit"])
+            s_, _ = display(c["sigma"], c["unit"])
             cals.append({"name": name, "value": v, "sigma": s_, "unit": unit, "separable": c["separable"]})
         gain = None
         if m.get("estimated"):
             gain = m["nll_start"] - m["nll_final"]
         rows.append({"maneuver": m["maneuver"], "estimated": m["estimated"], "channels": chans,
-                     "process": {g: p["bandwidth_ratio"] for g, p in m.get("process", {}).items()},
+                     "process": {g: p["bandwidth_ratio"] for g, p in m.get("process", {}).items()
+                                 if p.get("bandwidth_ratio") is not None},  # the Gauss-Markov ones
                      "gain": gain, "message": m.get("message", ""), "calibrations": cals,
                      "excursions": m["excursions"]})
     return rows

@@ -30,6 +30,7 @@ __all__ = [
     "LBF",
     "SLUG",
     "MPH",
+    "display",
 ]
 
 # Exact conversion constants (international foot, knot, standard gravity).
@@ -155,3 +156,15 @@ def to_si(values, name: str, quantity: str | None = None) -> np.ndarray:
 def from_si(values, name: str, quantity: str | None = None) -> np.ndarray:
     """Convert SI ``values`` to unit ``name`` (float array)."""
     return np.asarray(values, dtype=float) / lookup(name, quantity).factor
+
+
+#: SI units a flight-test engineer reads in others (terminal and report page): SI unit -> (factor, shown unit)
+_DISPLAY = {"rad": (180 / np.pi, "deg"), "rad/s": (180 / np.pi, "deg/s"), "rad/s^2": (180 / np.pi, "deg/s^2"),
+            "-": (100.0, "%")}
+
+
+def display(value, unit: str) -> tuple[float | None, str]:
+    """``value`` (SI, ``unit``) in the unit it is shown in (degrees for radians, percent for a ratio) and that
+    unit; None stays None."""
+    factor, shown = _DISPLAY.get(unit, (1.0, unit))
+    return (None if value is None else float(value) * factor), shown

@@ -14,6 +14,7 @@ from ebm.io import (
     format_innovations,
     format_smoothed,
     jsonable,
+    noise_table,
     parse_aircraft,
     validation_table,
 )
@@ -68,7 +69,7 @@ def report_html(result, diagnosis=None) -> str:
         figures.update(png_bytes(diagnosis_figures(diagnosis)))
         body = jsonable(diagnosis.to_dict())
     return render_report(report_facts(result, jsonable(coefficients_table(result)), jsonable(validation_table(result)),
-                                      body, figures))
+                                      body, figures, jsonable(noise_table(result))))
 
 
 def estimation_row(maneuver_id: int, job_id: int, sh, coefficients=None) -> ManeuverResult:

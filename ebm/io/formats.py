@@ -116,16 +116,23 @@ def _metadata_of(m: Maneuver) -> dict[str, str]:
 # --- MATLAB ------------------------------------------------------------------------------------------
 
 
-def _parse_mat(data: bytes, source, default_name, controls) -> Maneuver:
+def mat5_variables(data: bytes, source, v73: str, simplify_cells: bool = False) -> dict:
+    """The variables of a MATLAB v5 file's bytes (scipy's ``loadmat``, its ``__header__``-like entries left out);
+    ``v73`` the message for a v7.3 file scipy refuses."""
     from scipy.io import loadmat
 
     try:
-        raw = loadmat(_io.BytesIO(data), simplify_cells=True)
+        raw = loadmat(_io.BytesIO(data), simplify_cells=simplify_cells)
     except NotImplementedError:  # scipy's answer to v7.3
-        raise LogError(source, "is a MATLAB v7.3 (HDF5) file, which is not read; save it with save(file, '-v7')") from None
+        raise LogError(source, v73) from None
     except Exception as e:  # scipy's reader raises many kinds on damaged bytes (IndexError for a short header)
         raise LogError(source, f"is not a readable MATLAB file ({type(e).__name__}: {e})") from None
-    variables = {k: v for k, v in raw.items() if not k.startswith("__")}
+    return {k: v for k, v in raw.items() if not k.startswith("__")}
+
+
+def _parse_mat(data: bytes, source, default_name, controls) -> Maneuver:
+    variables = mat5_variables(data, source, "is a MATLAB v7.3 (HDF5) file, which is not read; save it with "
+                               "save(file, '-v7')", simplify_cells=True)
     structs = [k for k, v in variables.items() if isinstance(v, dict) and k not in _RESERVED]
     if "t" not in variables and len(structs) == 1:
         fields = variables[structs[0]]  # one struct whose fields are the channels

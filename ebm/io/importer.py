@@ -57,6 +57,7 @@ from . import (
     split_column_name,
     write_maneuver_log,
 )
+from .formats import _HDF5_MAGIC, _MAT_MAGIC, mat5_variables
 
 __all__ = [
     "MAPPING_VERSION",
@@ -84,8 +85,6 @@ IMPORT_SUFFIXES = (".mat", ".asc", ".txt", ".dat", ".csv")
 #: Metadata keys the importer writes itself (provenance); ``[metadata]`` may not set them.
 PROVENANCE_KEYS = ("maneuver", "source", "source_variable", "source_rows", "mapping")
 
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-_MAT_MAGIC = b"MATLAB"
 _TOP_KEYS = ("version", "controls", "source", "time", "metadata", "channels", "keep_unmapped", "drop", "files")
 _SOURCE_KEYS = ("format", "variable", "columns", "header_line", "units_line")
 _TIME_KEYS = ("from", "unit", "sample_rate_hz", "split_gap_seconds", "split_rows", "names")
@@ -732,6 +731,8 @@ def _decode_text(data: bytes, source: str) -> str:
 def _read_text(path: Path, data: bytes, spec: SourceRule, mapping: ImportMapping) -> _Table:
     source = str(path)
     lines = _decode_text(data, source).replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()  # the newline that ends the last line starts none
 
     def skip(line: str) -> bool:
         s = line.strip()
@@ -820,15 +821,7 @@ def _describe(a) -> str:
 
 
 def _mat5_variables(path: Path, data: bytes) -> dict[str, object]:
-    from scipy.io import loadmat
-
-    try:
-        raw = loadmat(_io.BytesIO(data))
-    except NotImplementedError:
-        raise LogError(str(path), "is a MATLAB v7.3 file without its HDF5 signature; cannot be read") from None
-    except Exception as e:  # scipy raises many kinds on damaged bytes
-        raise LogError(str(path), f"is not a readable MATLAB file ({type(e).__name__}: {e})") from None
-    return {k: v for k, v in raw.items() if not k.startswith("__")}
+    return mat5_variables(data, str(path), "is a MATLAB v7.3 file without its HDF5 signature; cannot be read")
 
 
 def _mat73_variables(path: Path, data: bytes) -> dict[str, object]:
@@ -1092,7 +1085,9 @@ def write_imported(maneuvers: Sequence[Maneuver], out_dir: str | os.PathLike, fo
     names = [f"{m.name}.csv" for m in maneuvers]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
-        raise ValueError(f"{', '.join(twice)}: more than one imported maneuver has this name; name them apart "
-                         "with time.names")
+        where = "; ".join(f"{n} from " + ", ".join(f"{m.metadata.get('source', m.source or '?')}"
+                                                   + (f" rows {m.metadata['source_rows']}" if "source_rows" in m.metadata else "")
+                                                   for m, mn in zip(maneuvers, names) if mn == n) for n in twice)
+        raise ValueError(f"{where}: more than one imported maneuver has this name; name them apart with time.names")
     refuse_existing(out, names, force)
     return [write_maneuver_log(out / name, m) for name, m in zip(names, maneuvers)]

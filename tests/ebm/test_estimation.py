@@ -174,6 +174,24 @@ def test_tuning_overrides_from_the_aircraft_file():
     assert _Q(S, ac, t, 0.05)[S.index("M_ddot"), S.index("M_ddot")] == 123.0
 
 
+def test_the_force_processes_follow_the_accelerometer_sigma_the_filter_section_gives():
+    """filter.measurement_sigma overrides the accelerometers' sigma in R (measurement_model) and so in the
+    Gauss-Markov density sigma^2 dt (2 pi f_b)^6: twice the sigma, four times the density."""
+    from ebm.aircraft import aircraft_from_dict, aircraft_to_dict
+    from ebm.builtin_aircraft import builtin_aircraft
+    from ebm.estimation import _Q
+
+    base = builtin_aircraft()
+    d = aircraft_to_dict(base)
+    sigma = base.sensors.accelerometer_sigma
+    d["filter"] = {"measurement_sigma": {"ax": 2 * sigma, "ay": 2 * sigma, "az": 2 * sigma}}
+    ac = aircraft_from_dict(d)
+    S = ac.layout
+    i, j = S.index("X_ddot"), S.index("M_ddot")
+    Q0, Q1 = _Q(S, base, tuning_for(base), 0.05), _Q(S, ac, tuning_for(ac), 0.05)
+    assert Q1[i, i] == pytest.approx(4.0 * Q0[i, i], rel=1e-12) and Q1[j, j] == Q0[j, j]
+
+
 
 def test_default_gauss_markov_noise_gives_the_stated_filter_bandwidth():
     """A triple integrator measured with the accelerometer's noise every 0.05 s, with the default Q: the

@@ -505,8 +505,16 @@ def test_write_imported_refuses_existing_files(tmp_path):
     with pytest.raises(OutputExistsError, match="w.csv"):
         write_imported(ms, out)
     assert write_imported(ms, out, force=True) == [out / "w.csv"]
-    with pytest.raises(ValueError, match="more than one"):
+    with pytest.raises(ValueError, match="w.csv from w.mat, w.mat: more than one"):
         write_imported(ms + ms, tmp_path / "other")
+
+
+def test_header_line_past_the_end_counts_the_lines_a_reader_sees(tmp_path):
+    """A file of 3 lines, each ending in a newline, has 3 lines: a header_line 4 is past its end."""
+    src = tmp_path / "short.asc"
+    src.write_text("1 2 3\n4 5 6\n7 8 9\n", encoding="utf-8")
+    with pytest.raises(LogError, match="header_line = 4 .* but the file has 3 lines"):
+        import_file(src, mapping(tmp_path, source="header_line = 4"))
 
 
 # ---------------------------------------------------------------------------

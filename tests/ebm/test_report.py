@@ -122,3 +122,15 @@ def test_a_run_without_diagnosis_or_figures_says_so(default_run, tmp_path):
     page.feed(write_report(tmp_path, default_run, diagnosed=False).read_text())
     assert "Not diagnosed" in page.text("diagnosis") and "no figures" in page.text("figures").lower()
     assert page.images == []
+
+
+def test_the_noise_rows_give_a_bandwidth_factor_to_each_force_and_moment_process_only():
+    """noise.json's process entries include u v w z (no bandwidth of their own): the page names X..N alone."""
+    from ebm.report import _noise_rows
+
+    entry = {"maneuver": "m1", "estimated": True, "channels": {}, "calibrations": {}, "excursions": [],
+             "nll_start": 10.0, "nll_final": 4.0,
+             "process": {"X_ddot": {"bandwidth_ratio": 1.5}, "M_ddot": {"bandwidth_ratio": 0.5},
+                         "u": {"bandwidth_ratio": None}, "z": {"bandwidth_ratio": None}}}
+    (row,) = _noise_rows({"maneuvers": [entry]})
+    assert row["process"] == {"X_ddot": 1.5, "M_ddot": 0.5} and row["gain"] == 6.0

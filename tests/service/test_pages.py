@@ -102,6 +102,9 @@ def test_upload_model_grid_subspace_figure_and_downloads(client, tokens, worker,
     assert f"{api[0]['subspace']},{api[0]['alpha_deg'][0]!r}" in coefficients
     report = client.get(f"/models/{mid}/files/report.html")
     assert report.status_code == 200 and 'id="subspaces"' in report.text and "data:image/png;base64," in report.text
+    # the noise section lists each modeled maneuver's sigmas as the command line's report does
+    for m in campaign.maneuvers[:2]:
+        assert f"<summary><b>{m.log.name}</b>" in report.text
     assert client.get(f"/models/{mid}/files/secrets.txt").status_code == 404
     # the same bytes the page sent are what ebm reads
     assert parse_maneuver_log(logs[0]).name == campaign.maneuvers[0].log.name
