@@ -129,10 +129,14 @@ The whole EBM method on a set of maneuver logs of one aircraft:
    file's grid; negative sideslip folded onto |beta| with the lateral
    quantities mirrored) and each coefficient is fitted per subspace by
    stepwise regression (alpha and beta always in where they are excited);
-   --selection names the rule that admits a term: 'effective' (the default)
+   --selection names the rule that admits a term: 'robust' (the default)
    tests it at 5 % with standard errors corrected for the autocorrelated
-   residuals of each maneuver's samples, 'robust' likewise and robust to a
-   lack of fit that grows with a regressor, 'nominal' by the partial F
+   residuals of each maneuver's samples and robust to a lack of fit that
+   grows with a regressor, 'effective' likewise without the latter (both
+   test the moments' damping and primary control terms, p_hat and da in Cl,
+   q_hat and de in Cm, r_hat and dr in Cn, on their own, the other
+   candidates against the best of many: --bonferroni-primary tests them
+   alike), 'nominal' by the partial F
    against --f-enter / --f-remove, 'pse' by Morelli's predicted squared
    error, 'cv' by leave-one-maneuver-out prediction (see ebm.regression);
    --maneuver-offsets gives each maneuver its own offset in every fit, for
@@ -908,6 +912,11 @@ def _selection_option(parser) -> None:
                              "derivatives come from the variation within each maneuver: for maneuvers flown at "
                              "different trims, configurations or thrust that no log channel describes (default: "
                              "one pooled fit, as the paper)")
+    parser.add_argument("--bonferroni-primary", action="store_true",
+                        help="test the moments' damping and primary control terms (p_hat, da in Cl; q_hat, de in Cm; "
+                             "r_hat, dr in Cn) like every other candidate, against the best of many (default: "
+                             "'effective' and 'robust' test each of them on its own, at 5 %%, since physics names "
+                             "them before the search)")
 
 
 def _run(args) -> int:
@@ -934,7 +943,7 @@ def _run(args) -> int:
         raise _UsageError(f"--min-excitation {args.min_excitation:g}: must be 0 or more")
     config = RegressionConfig(f_enter=args.f_enter, f_remove=args.f_remove, max_lack_of_fit=args.max_lack_of_fit,
                               min_excitation=args.min_excitation, selection=selection,
-                              maneuver_offsets=args.maneuver_offsets)
+                              maneuver_offsets=args.maneuver_offsets, primary_uncorrected=not args.bonferroni_primary)
     aircraft = resolve_aircraft(args.aircraft)
     paths = _log_paths(args.logs)
     out = Path(args.out)
@@ -979,7 +988,8 @@ def _batch(args) -> int:
         with mapper as m, Progress(quiet=args.quiet) as progress:
             result, _ = _run_and_report(logs, aircraft, out, args.holdout, args.figures, say,
                                         RegressionConfig(selection=args.selection or RegressionConfig().selection,
-                                                         maneuver_offsets=args.maneuver_offsets),
+                                                         maneuver_offsets=args.maneuver_offsets,
+                                                         primary_uncorrected=not args.bonferroni_primary),
                                         inputs=[p for p in paths if p.stem not in {n for n, _ in unread}],
                                         progress=progress, mapper=m, report_failed=False, aircraft_path=args.aircraft)
     except OSError as e:  # distributed: the scheduler cannot be reached

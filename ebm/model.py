@@ -243,7 +243,7 @@ class AeroModel:
                            "control_products": list(c.control_products), "max_terms": c.max_terms,
                            "selection": c.selection, "alpha_enter": c.alpha_enter, "alpha_remove": c.alpha_remove,
                            "lag_factor": c.lag_factor, "covariance": c.covariance,
-                           "maneuver_offsets": c.maneuver_offsets},
+                           "maneuver_offsets": c.maneuver_offsets, "primary_uncorrected": c.primary_uncorrected},
             "fits": fits,
         }
 
@@ -266,6 +266,8 @@ class AeroModel:
                 selection=str(r.get("selection", "nominal")), alpha_enter=float(r.get("alpha_enter", 0.05)),
                 alpha_remove=float(r.get("alpha_remove", 0.10)), lag_factor=float(r.get("lag_factor", 3.0)),
                 covariance=str(r.get("covariance", "morelli")), maneuver_offsets=bool(r.get("maneuver_offsets", False)),
+                # a file without it was made before the primary terms had a test of their own
+                primary_uncorrected=bool(r.get("primary_uncorrected", False)),
             )
             fits = {}
             for f in d["fits"]:

@@ -59,7 +59,7 @@ forward-backward steps, one term a step, under one of five rules:
   ``(RSS_without - RSS_with) / s^2`` enters if F > ``f_enter`` (20), the
   weakest leaves if F < ``f_remove`` (15): Eq. (39)'s independence, with
   thresholds set on our own simulator to allow for the colour there.
-* 'effective' (the default): the same F with each term's effective sample
+* 'effective': the same F with each term's effective sample
   count, ``theta^2 / (s^2 a^T P a)`` instead of ``theta^2 / (s^2 a^T a)``
   (``a`` the term's row of (X^T X)^-1 X^T, ``P`` the tapered residual
   autocorrelation within runs, so ``a^T a / a^T P a`` is n_eff / n for that
@@ -73,7 +73,7 @@ forward-backward steps, one term a step, under one of five rules:
   term's smooth structure would pass for strongly coloured noise and hide
   pairs of terms that only explain the data together, as p_hat and da in
   Cl), then from those of the selected model, until the selection repeats.
-* 'robust': 'effective' with each term's variance also weighted by the
+* 'robust' (the default): 'effective' with each term's variance also weighted by the
   residuals' squares, ``sum_t a_t^2 d_t`` for ``a^T a`` (``d = e^2 /
   mean(e^2)`` of the same residuals; White's heteroscedastic form times the
   colour's inflation): a lack of fit that grows with a regressor (a cubic
@@ -116,10 +116,40 @@ estimates: 'nominal' 4, 'effective' 5, 'robust' 5, 'pse' 4, 'cv' 4 of 9,
 Elv2 flown with q Theil U 0.28, 0.30, 0.29, 0.33, 0.28: pooled, every rule
 takes the maneuvers' trim differences for slopes (Cm_q + Cm_alphadot -8.6
 to -12.8 against the book's -25.4), which maneuver offsets (below) remove.
-'effective' is the default: the one rule that admits almost no spurious
-term in the synthetic truth, misses no true one and keeps every accuracy
-check of the default campaign.  Where the residuals show lack of fit (real
-flight data, ``adequate`` false), try 'robust', and 'pse' for a model to fly.
+These numbers are without the primary terms' own test (below).
+
+Primary terms (``primary_uncorrected``, default True).  Each moment
+coefficient has a damping and a primary control term that physics names
+before any search (:data:`PRIMARY_TERMS`: p_hat and da in Cl, q_hat and de
+in Cm, r_hat and dr in Cn).  The Bonferroni factor of 'effective' and
+'robust' guards against the best of many candidates passing by chance; a
+term named in advance is one test, so these are tested at ``alpha_enter``
+and ``alpha_remove`` on their own (the candidate that enters is the one
+whose F stands highest over its own threshold).  Where a fit that holds
+one of them that way lacks fit (``max_lack_of_fit``: the coefficient is not
+the local linear function whose slopes physics names, as Cl through the
+stall), the search runs again with every term tested alike, and the
+fit's message says so.  Without this, a subspace of a few hundred samples
+from a few maneuvers (n_eff 20-60) fits roll damping or the rudder's yaw
+moment as zero; on JSBSim (derivatives within 30 %): 'effective' 88 ->
+98 of 126, 'robust' 95 -> 105, static Cm 20 -> 21 and 20 -> 20 of 23,
+the held-out stall unchanged (q Theil U 0.117, 0.115); on the default
+campaign every check still passes, with more subspaces holding each
+derivative and as many or more of them right (Cl_da 10 -> 14, Cn_dr 32
+-> 36 within 2 SE + 20 % of the truth); on ATTAS the cruise derivatives
+do not move (with maneuver offsets, 'robust': 7 of 9, Elv2 q Theil U
+0.193, a_z R^2 0.813).  Without the lack-of-fit guard the default
+campaign's held-out stall lost a_z R^2 0.92 -> 0.52 (wrong-signed Cl_da
+and positive Cl_p in the post-stall subspaces).
+
+'robust' is the default: of the rules, it is the one that holds on both
+independent truths, JSBSim (105 of 126 derivatives within 30 % with the
+primary terms, 'effective' 98) and ATTAS with maneuver offsets (Elv2 q
+Theil U 0.19 and a_z R^2 0.81, where 'effective' flies it with 0.55 and
+-0.73), and it passes every check of the default campaign.  It enters a
+few more spurious terms than 'effective' in the synthetic truth (0.18 a
+fit against 0.08) and, where p_hat and da explain Cl only together,
+selects each less often alone.  'pse' for a model to fly.
 
 Maneuver offsets (``maneuver_offsets``, default False).  The pooled fit of
 Eq. (37) takes every sample of a subspace to follow one function of the
@@ -235,6 +265,10 @@ DEFAULT_CANDIDATES: tuple[str, ...] = (
     "alpha*alpha", "beta*beta", "alpha*beta", "alpha*q_hat", "alpha*p_hat", "alpha*r_hat", "beta*p_hat", "beta*r_hat",
 )
 FORCED: tuple[str, ...] = ("alpha", "beta")
+#: Each moment coefficient's damping and primary control term, which physics names before any search: under
+#: 'effective' and 'robust' (``primary_uncorrected``) each is tested at ``alpha_enter`` on its own, not
+#: Bonferroni-corrected over the candidates (module docstring, "Primary terms").
+PRIMARY_TERMS: dict[str, tuple[str, ...]] = {"Cl": ("p_hat", "da"), "Cm": ("q_hat", "de"), "Cn": ("r_hat", "dr")}
 
 #: The structure-selection rules (module docstring, "Structure selection"), each with what decides it.
 SELECTIONS: dict[str, str] = {
@@ -266,7 +300,9 @@ class RegressionConfig:
 
     ``selection`` names the structure-selection rule (:data:`SELECTIONS`); ``f_enter`` and ``f_remove``
     are the thresholds of the 'nominal' rule only; ``alpha_enter`` and ``alpha_remove`` the significance
-    levels of the 'effective' rule (and of 'cv' where it falls back to it); ``lag_factor`` sets the
+    levels of the 'effective' and 'robust' rules (and of 'cv' where it falls back to 'effective'), and
+    ``primary_uncorrected`` whether they test each coefficient's :data:`PRIMARY_TERMS` on their own (module
+    docstring, "Primary terms"; default True); ``lag_factor`` sets the
     Bartlett lag window of the colour correction to that many residual correlation times, and
     ``covariance`` names its estimator (:data:`COVARIANCES`; every rule's standard errors);
     ``maneuver_offsets`` gives every maneuver of a subspace an offset of its own (module docstring,
@@ -284,12 +320,13 @@ class RegressionConfig:
     candidates: tuple[str, ...] = DEFAULT_CANDIDATES
     control_products: tuple[str, ...] = ("alpha*de", "beta*da", "beta*dr")
     max_terms: int = 12
-    selection: str = "effective"
+    selection: str = "robust"
     alpha_enter: float = 0.05
     alpha_remove: float = 0.10
     lag_factor: float = 3.0
     covariance: str = "morelli"
     maneuver_offsets: bool = False
+    primary_uncorrected: bool = True
 
     def __post_init__(self):
         if self.selection not in SELECTIONS:
@@ -777,11 +814,19 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
     runs = sample_runs(n, data.get("t") if hasattr(data, "get") else None, maneuver)
     notes = [screened] if screened else []
 
-    def select(within):
-        """The selected terms, their design, OLS and the rule used, with maneuver offsets (``within``) or not."""
+    sigma = data.get(f"sigma_{coefficient}") if hasattr(data, "get") else None
+    sigma_rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float))))) if sigma is not None else float("nan")
+
+    def lack_of(res) -> float:
+        """The fit's residual s over the RMS of the estimation's sigma of the coefficient (NaN without it)."""
+        return float(np.sqrt(res.s2) / sigma_rms) if sigma_rms > 0 and np.isfinite(sigma_rms) else float("nan")
+
+    def select(within, primary=()):
+        """The selected terms, their design, OLS and the rule used, with maneuver offsets (``within``) or not,
+        the ``primary`` terms tested on their own (:data:`PRIMARY_TERMS`)."""
         y_fit = y if within is None else within(y) + float(np.mean(y))
         extra = 0 if within is None else within.groups - 1
-        search = _Search(forced, pool, data, y_fit, runs, config, within, extra)
+        search = _Search(forced, pool, data, y_fit, runs, config, within, extra, primary)
         rule, said = config.selection, []
         folds = None
         if rule == "cv":
@@ -797,7 +842,15 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
 
     within = (_Within(maneuver) if config.maneuver_offsets and maneuver is not None
               and len(set(np.asarray(maneuver).tolist())) >= 2 else None)
-    model, X, res, y_fit, extra, rule, said = select(within)
+    primary = PRIMARY_TERMS.get(coefficient, ()) if config.primary_uncorrected else ()
+    model, X, res, y_fit, extra, rule, said = select(within, primary)
+    if any(t.name in primary for t in model) and lack_of(res) > config.max_lack_of_fit:
+        # a lack of fit: the coefficient is not the local linear function whose slopes physics names here
+        plain = select(within)
+        if {t.name for t in plain[0]} != {t.name for t in model}:
+            model, X, res, y_fit, extra, rule, said = plain
+            said = said + [f"with {', '.join(primary)} tested on their own the fit lacked fit "
+                           f"(limit {config.max_lack_of_fit:g}): every term tested alike"]
     notes.extend(said)
     colour = residual_colour(y_fit - X @ res.params, runs, config.lag_factor)
     dof_factor = np.sqrt((n - X.shape[1]) / (n - X.shape[1] - extra)) if n - X.shape[1] - extra > 0 else np.inf
@@ -812,20 +865,15 @@ def stepwise(subspace: str, coefficient: str, data, config: RegressionConfig = R
                 float((res.params[k + 1] / se[k + 1]) ** 2) if se[k + 1] > 0 else float("inf"), float(res.bse[k + 1]))
         for k, t in enumerate(model)
     )
-    lack = float("nan")
     if quiet:
         notes.append(f"{_excitation_report(quiet, config)}: {' and '.join(quiet)} left out of this fit, "
                      f"with every term containing {'them' if len(quiet) > 1 else 'it'}")
-    sigma = data.get(f"sigma_{coefficient}") if hasattr(data, "get") else None
-    if sigma is not None:
-        sigma_rms = float(np.sqrt(np.mean(np.square(np.asarray(sigma, dtype=float)))))
-        if sigma_rms > 0 and np.isfinite(sigma_rms):
-            lack = float(np.sqrt(res.s2) / sigma_rms)
-            if lack > config.max_lack_of_fit:
-                notes.append(f"lack of fit: residual s = {np.sqrt(res.s2):.3g} is {lack:.1f} x the estimation sigma "
-                           f"{sigma_rms:.3g} (limit {config.max_lack_of_fit:g}); the coefficient varies within the "
-                           f"subspace more than the selected terms describe, so its derivatives here are averages "
-                           f"over the samples, not local slopes")
+    lack = lack_of(res)
+    if lack > config.max_lack_of_fit:  # False for NaN
+        notes.append(f"lack of fit: residual s = {np.sqrt(res.s2):.3g} is {lack:.1f} x the estimation sigma "
+                     f"{sigma_rms:.3g} (limit {config.max_lack_of_fit:g}); the coefficient varies within the "
+                     f"subspace more than the selected terms describe, so its derivatives here are averages "
+                     f"over the samples, not local slopes")
     return Fit(coefficient, subspace, "fitted", n, float(res.params[0]), float(se[0]), terms,
                res.r2, res.s2, res.condition, "; ".join(notes), lack, config.max_lack_of_fit, float(res.bse[0]),
                rule, len(runs), colour.tau, colour.n_eff, colour.lags)
@@ -863,8 +911,10 @@ class _Search:
     offsets (``within``) the columns are the within-maneuver ones and ``extra`` the offsets' degrees of
     freedom, which every test takes off."""
 
-    def __init__(self, forced, pool, data, y, runs, config: RegressionConfig, within=None, extra: int = 0):
+    def __init__(self, forced, pool, data, y, runs, config: RegressionConfig, within=None, extra: int = 0,
+                 primary: tuple[str, ...] = ()):
         self.forced, self.pool, self.y, self.runs, self.config = list(forced), list(pool), y, runs, config
+        self.primary = {id(t) for t in self.pool if t.name in primary}  # tested without the Bonferroni factor
         self.n = y.size - extra  # the samples' degrees of freedom left after the offsets
         self.extra = extra
         everything = self.forced + self.pool
@@ -1034,8 +1084,11 @@ class _Search:
                 cc = np.einsum("ij,ij->j", Ct, Ct)
                 th = (Ct.T @ e0) / cc
                 F = self.term_f(Ct / cc, th, (float(e0 @ e0) - th ** 2 * cc) / (n - p - 1), shape, spread)
-                k = int(np.argmax(F))
-                if F[k] > _f_quantile(1.0 - cfg.alpha_enter / out, colour.n_eff - (p + 1) - self.extra):
+                dof = colour.n_eff - (p + 1) - self.extra
+                limit = np.array([_f_quantile(1.0 - cfg.alpha_enter / (1 if id(t) in self.primary else out), dof)
+                                  for t in cands])
+                k = int(np.argmax(np.where(np.isfinite(limit), F / limit, 0.0)))  # the strongest evidence for its own test
+                if F[k] > limit[k]:
                     model.append(cands[k])
                     chol, theta, e0 = self.fit(model)
                     idx = self.idx(model)
@@ -1045,9 +1098,11 @@ class _Search:
             if free:
                 A = self.As[:, idx] @ linalg.cho_solve(chol, np.eye(p))  # (n, p): the rows of (X^T X)^-1 X^T
                 F = self.term_f(A, theta, float(e0 @ e0) / (n - p), shape, spread)[1:]
-                k = min(free, key=lambda j: F[j])
                 m = len(self.pool) - len(free) + 1
-                if F[k] < _f_quantile(1.0 - cfg.alpha_remove / m, colour.n_eff - p - self.extra):
+                limit = {j: _f_quantile(1.0 - cfg.alpha_remove / (1 if id(model[j]) in self.primary else m),
+                                        colour.n_eff - p - self.extra) for j in free}
+                k = min(free, key=lambda j: F[j] / limit[j])
+                if F[k] < limit[k]:
                     model.pop(k)
                     changed = True
             if not changed:

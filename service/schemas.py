@@ -34,6 +34,10 @@ class ModelOptions(BaseModel):
         default=_RC.maneuver_offsets, description="give every maneuver of a subspace an offset of its own, so that the "
                                                   "derivatives come from the variation within each maneuver (maneuvers "
                                                   "flown at different trims, configurations or thrust)")
+    primary_uncorrected: bool = Field(
+        default=_RC.primary_uncorrected, description="'effective' and 'robust' test each moment's damping and primary "
+                                                     "control term (p_hat, da in Cl; q_hat, de in Cm; r_hat, dr in Cn) "
+                                                     "on its own rather than against the best of many candidates")
     f_enter: float = Field(default=_RC.f_enter, gt=0, description="the 'nominal' rule's partial F a candidate needs to enter")
     f_remove: float = Field(default=_RC.f_remove, gt=0, description="the 'nominal' rule's partial F below which a term leaves")
     max_lack_of_fit: float = Field(default=_RC.max_lack_of_fit, gt=0,

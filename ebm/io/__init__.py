@@ -1082,7 +1082,8 @@ def write_inputs(out_dir: str | os.PathLike, aircraft: Aircraft, logs, holdout=(
                                          "max_lack_of_fit": regression.max_lack_of_fit,
                                          "min_excitation": regression.min_excitation,
                                          "selection": regression.selection,
-                                         "maneuver_offsets": regression.maneuver_offsets}
+                                         "maneuver_offsets": regression.maneuver_offsets,
+                                         "primary_uncorrected": regression.primary_uncorrected}
     return write_json(out / "run.json", {"format": RUN_FORMAT, "aircraft": "inputs/aircraft.json",
                                          "logs": [f"inputs/logs/{n}" for n in names], "holdout": list(holdout),
                                          "regression": reg})
@@ -1110,7 +1111,10 @@ def read_inputs(results_dir: str | os.PathLike):
     from .formats import read_log
 
     logs = [read_log(root / p, controls=aircraft.controls) for p in run["logs"]]
-    return aircraft, logs, tuple(run.get("holdout", ())), dict(run.get("regression", {}))
+    regression = dict(run.get("regression", {}))
+    if regression:  # settings kept before the primary terms had a test of their own were made without it
+        regression.setdefault("primary_uncorrected", False)
+    return aircraft, logs, tuple(run.get("holdout", ())), regression
 
 
 def load_model(path: str | os.PathLike):

@@ -109,7 +109,7 @@ def test_validation_theil_coefficients(default_run):
     """Theil U of a_z and q_dot: below 0.2 on the elevator pumping, below 0.35 on the held-out stall; and,
     since a_z sits near -g where even a constant prediction scores a small Theil U, R^2 about the
     measured mean: a_z and q_dot above 0.9 on the elevator pumping (measured 0.995, 0.944), a_z, q_dot
-    and q above 0.8 on the held-out stall (0.922, 0.950, 0.899)."""
+    and q above 0.8 on the held-out stall (0.908, 0.952, 0.891)."""
     v = {x.maneuver: x for x in default_run.validation}
     elev, stall = v["01-elevator-pumping"], v["05-stall-1"]
     assert not elev.held_out and stall.held_out and stall.stopped_at is None

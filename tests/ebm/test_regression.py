@@ -310,13 +310,13 @@ def _trials(config, seeds=range(50), **kw):
 def test_long_maneuvers_with_ar1_residuals_nominal_overfits_effective_does_not():
     """Four long maneuvers, AR(1) residuals rho 0.95 (tau about 36 samples), the four true terms among 18
     candidates, 50 seeds: the nominal rule (F 20/15) enters spurious terms in at least 45 seeds (measured
-    50, 3.2 a fit); the default 'effective' rule at most 0.3 a fit on average (measured 0.08) and keeps every
+    50, 3.2 a fit); the 'effective' rule at most 0.3 a fit on average (measured 0.08) and keeps every
     true term in every seed.  The corrected 95 % intervals of the true terms cover 88-99 % (measured 0.92),
     the nominal ones below 50 % (0.34)."""
     nominal = _trials(RegressionConfig(selection="nominal"))
     spurious = [len(names - set(TRUTH) - {"beta"}) for names, _, _ in nominal]
     assert sum(k > 0 for k in spurious) >= 45, spurious
-    default = _trials(RegressionConfig())
+    default = _trials(RegressionConfig(selection="effective"))
     assert all(f.selection == "effective" and f.runs == 4 for _, _, f in default)
     spurious = [len(names - set(TRUTH) - {"beta"}) for names, _, _ in default]
     assert np.mean(spurious) <= 0.3, spurious
@@ -334,7 +334,7 @@ def test_long_maneuvers_with_ar1_residuals_nominal_overfits_effective_does_not()
 def test_white_residuals_corrected_standard_errors_equal_the_nominal():
     """White residuals (the same subspace, rho 0): the corrected standard errors equal Eq. (39)'s, median
     ratio within 2 %, every one within 7 % (20 seeds), and tau is about 1."""
-    trials = _trials(RegressionConfig(), seeds=range(20), rho=0.0, sigma=0.02)
+    trials = _trials(RegressionConfig(selection="effective"), seeds=range(20), rho=0.0, sigma=0.02)
     ratio = np.array([t.se / t.se_nominal for _, terms, _ in trials for t in terms.values()])
     assert abs(np.median(ratio) - 1) < 0.02 and np.all(np.abs(ratio - 1) < 0.07), ratio
     assert all(f.tau < 1.3 for _, _, f in trials)
@@ -379,13 +379,65 @@ def test_robust_rule_ignores_a_product_term_made_by_a_growing_lack_of_fit():
          "q_hat": rng.normal(0, 0.01, n), "r_hat": rng.normal(0, 0.01, n), "alpha_dot_hat": rng.normal(0, 0.01, n),
          "da": rng.normal(0, 0.05, n)}
     d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
-    effective = stepwise("C3", "Cl", d, RegressionConfig(), controls=("da",))
+    effective = stepwise("C3", "Cl", d, RegressionConfig(selection="effective"), controls=("da",))
     robust = stepwise("C3", "Cl", d, RegressionConfig(selection="robust"), controls=("da",))
     assert effective.term("beta*p_hat") is not None
     assert robust.selection == "robust" and [t.term.name for t in robust.terms] == ["alpha", "beta", "p_hat"]
     trials = _trials(RegressionConfig(selection="robust"))
     assert np.mean([len(names - set(TRUTH) - {"beta"}) for names, _, _ in trials]) <= 0.3
     assert all(set(TRUTH) <= names for names, _, _ in trials)
+
+
+def _weak_primary(seed, q_hat, de, sigma_cm=None):
+    """The long maneuvers of :func:`_long_maneuvers` with Cm's true q_hat and de terms set to these values (the
+    generator's truth); ``sigma_cm`` the estimation sigma of Cm each sample carries (for the lack of fit)."""
+    d, lab = _long_maneuvers(seed)
+    d = dict(d)
+    d["Cm"] = d["Cm"] + (q_hat - TRUTH["q_hat"]) * d["q_hat"] + (de - TRUTH["de"]) * d["de"]
+    if sigma_cm is not None:
+        d["sigma_Cm"] = np.full(d["Cm"].size, sigma_cm)
+    return d, lab
+
+
+def _selected(name, config, seeds=range(50), **kw):
+    """In how many seeds ``config`` selects ``name`` on :func:`_weak_primary`'s subspace, and the fits."""
+    fits = []
+    with one_blas_thread():
+        for s in seeds:
+            d, lab = _weak_primary(s, **kw)
+            fits.append(stepwise("T", "Cm", d, config, controls=CONTROLS, maneuver=lab))
+    return sum(f.term(name) is not None for f in fits), fits
+
+
+@pytest.mark.parametrize("rule", ["effective", "robust"])
+def test_primary_terms_are_tested_on_their_own(rule):
+    """Cm's pitch damping made weak (true q_hat -0.225 instead of -15; 50 seeds of the long AR(1) maneuvers):
+    tested on its own, as a term physics names before the search, q_hat is kept in at least 45 seeds
+    (measured 48), against the best of 18 candidates (Bonferroni) in at most 40 (measured 34-36); a primary
+    term whose true value is 0 (de) enters in at most 10 seeds on its own test (measured 6-7, a nominal 5 %
+    with the colour correction's small excess) and in at most 4 with the factor (measured 2)."""
+    weak = {"q_hat": -0.225, "de": -1.5}
+    own, _ = _selected("q_hat", RegressionConfig(selection=rule), **weak)
+    alike, _ = _selected("q_hat", RegressionConfig(selection=rule, primary_uncorrected=False), **weak)
+    assert own >= 45 and alike <= 40, (own, alike)
+    null = {"q_hat": -15.0, "de": 0.0}
+    own, _ = _selected("de", RegressionConfig(selection=rule), **null)
+    alike, _ = _selected("de", RegressionConfig(selection=rule, primary_uncorrected=False), **null)
+    assert own <= 10 and alike <= 4, (own, alike)
+
+
+def test_a_primary_term_is_not_favoured_where_the_fit_lacks_fit():
+    """The weak pitch damping again, but each sample's estimation sigma of Cm a tenth of the residual noise (a
+    lack of fit of about 10, above max_lack_of_fit 2: the coefficient is not the local linear function whose
+    slope physics names): the fits select what testing every term alike selects, in every seed, and say so
+    wherever the own test had chosen otherwise."""
+    weak = {"q_hat": -0.225, "de": -1.5, "sigma_cm": 0.0004}
+    _, own = _selected("q_hat", RegressionConfig(), **weak)
+    _, alike = _selected("q_hat", RegressionConfig(primary_uncorrected=False), **weak)
+    assert all(f.lack_of_fit > 2 for f in own)
+    assert [{t.term.name for t in f.terms} for f in own] == [{t.term.name for t in f.terms} for f in alike]
+    said = [f for f in own if "tested alike" in f.message]
+    assert said and all("q_hat, de tested on their own" in f.message for f in said)
 
 
 def test_maneuver_offsets_give_the_within_maneuver_slopes_of_maneuvers_at_different_trims():
