@@ -80,6 +80,30 @@ def estimation_row(maneuver_id: int, job_id: int, sh, coefficients=None) -> Mane
                           innovations_csv=format_innovations(sh))
 
 
+def maneuver_status(result, run_maneuvers, left_out) -> list[dict]:
+    """Per maneuver of the campaign when the model was made, in id order: ``role`` "modeled", "held out" or "left
+    out", ``reason`` why one was left out (None otherwise) and ``health`` the filter's verdict where it ran (a
+    maneuver kept with windows outside the filter's bounds says so there).  ``run_maneuvers`` the (id, name) of those
+    the run was given, ``result`` its RunResult; ``left_out`` the (id, name, reason) of those it was not given."""
+    roles: dict[str, tuple[str, str | None, str | None]] = {}
+    for sh in result.smoothed:
+        roles[sh.name] = ("held out" if sh.name in result.holdout else "modeled", None, sh.health.message)
+    for sh in result.diverged:
+        roles[sh.name] = ("left out", f"diverged: {sh.health.message}", sh.health.message)
+    for name, why in result.failed:
+        roles.setdefault(name, ("left out", why, None))
+    rows = [{"maneuver_id": i, "name": n,
+             **dict(zip(("role", "reason", "health"), roles.get(n, ("left out", "not in the run's result", None))))}
+            for i, n in run_maneuvers]
+    rows += [{"maneuver_id": i, "name": n, "role": "left out", "reason": why, "health": None} for i, n, why in left_out]
+    return sorted(rows, key=lambda r: r["maneuver_id"])
+
+
+def model_maneuvers(row: ModelRow) -> list[dict] | None:
+    """A stored model's :func:`maneuver_status` (None until its job has run, or for a model made before 0005)."""
+    return None if row.maneuver_status is None else json.loads(row.maneuver_status)
+
+
 def model_rows(model: ModelRow, result) -> list[tuple[FitRow, list[TermRow]]]:
     """Fill ``model`` from an ebm RunResult; return its fit rows, each with its term rows (``fit_id`` unset)."""
     model.model_json = dumps(result.model.to_dict())

@@ -111,6 +111,8 @@ class ModelRow(Base):
     holdout: Mapped[str] = mapped_column(Text, default="[]")          # JSON list of maneuver names
     options: Mapped[str] = mapped_column(Text, default="{}")          # JSON regression options
     maneuver_ids: Mapped[str | None] = mapped_column(Text, nullable=True)  # JSON, the maneuvers it used
+    # JSON, per maneuver of the campaign when the model was made: its role and why one was left out (0005)
+    maneuver_status: Mapped[str | None] = mapped_column(Text, nullable=True)
     model_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     subspaces_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     validation_json: Mapped[str | None] = mapped_column(Text, nullable=True)

@@ -19,7 +19,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from .auth import Caller, allows, lookup_token
-from .convert import coefficients_of, fit_public, utc
+from .convert import coefficients_of, fit_public, model_maneuvers, utc
 from .deps import caller_of, get_session
 from .models import AircraftRow, Campaign, FitRow, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role
 from .routes._common import RowId, latest_job, owned_or_404
@@ -201,7 +201,7 @@ def model(model_id: RowId, request: Request, caller: Caller = Depends(page_role(
     ready = row.model_json is not None
     context = {"model": {"id": row.id, "campaign_id": row.campaign_id, "holdout": json.loads(row.holdout),
                          "diagnose": bool(row.diagnose), "has_report": row.report_html is not None},
-               "job": _job(job), "ready": ready, "role": caller.role,
+               "job": _job(job), "ready": ready, "role": caller.role, "maneuvers": model_maneuvers(row),
                "refresh": REFRESH_SECONDS if job is not None and job.state in ("queued", "running") else None}
     if ready:
         validation = json.loads(row.validation_json)

@@ -35,7 +35,15 @@ from ebm.threads import one_blas_thread
 
 from . import queue
 from .db import database_busy, error_line
-from .convert import aircraft_from_bytes, dumps, estimation_row, maneuver_from_bytes, model_rows, report_html
+from .convert import (
+    aircraft_from_bytes,
+    dumps,
+    estimation_row,
+    maneuver_from_bytes,
+    maneuver_status,
+    model_rows,
+    report_html,
+)
 from .models import (
     AircraftRow,
     Campaign,
@@ -201,6 +209,13 @@ class Worker:
             done = {r.maneuver_id: r for r in s.execute(select(ManeuverResult).where(
                 ManeuverResult.maneuver_id.in_([m.id for m in mans]))).scalars()}
             use = [m for m in mans if m.id in done and not done[m.id].diverged]
+            # the others, and why: the filter diverged, or the estimation failed (its last job's error)
+            errors = {j.maneuver_id: j.error for j in s.execute(select(Job).where(
+                Job.kind == JobKind.estimate.value, Job.maneuver_id.in_([m.id for m in mans if m.id not in done]))
+                .order_by(Job.id)).scalars()}
+            left_out = [(m.id, m.name, f"diverged when estimated: {done[m.id].health}" if m.id in done
+                         else f"not estimated: {errors.get(m.id) or 'no estimation result'}")
+                        for m in mans if m not in use]
             inputs = [(m.id, m.name, m.filename or f"maneuver-{m.id}.csv", load_blob(s, m.sha256)) for m in use]
             holdout = json.loads(model.holdout)
             options = json.loads(model.options)
@@ -247,6 +262,7 @@ class Worker:
                 s.execute(delete(TermRow).where(TermRow.fit_id.in_(old)))
                 s.execute(delete(FitRow).where(FitRow.model_id == model.id))
             model.maneuver_ids = json.dumps([i for i, _, _, _ in inputs])
+            model.maneuver_status = dumps(maneuver_status(result, [(i, n) for i, n, _, _ in inputs], left_out))
             model.diagnosis_json = None if diagnosis is None else dumps(diagnosis.to_dict())
             model.report_html = report
             rows = model_rows(model, result)

@@ -172,6 +172,43 @@ def test_a_body_far_over_the_limit_is_refused_before_anything_even_without_a_tok
         assert s.execute(select(func.count()).select_from(Blob)).scalar_one() == before
 
 
+def test_a_model_says_per_maneuver_what_it_modeled_held_out_and_left_out_and_why(client, tokens, worker, campaign,
+                                                                                   logs):
+    """One log with its normal accelerometer wired with the wrong sign (its filter diverges): the model lists it as left
+    out with the filter's verdict, the others as modeled and held out with their health, in the model's own
+    resource, the campaign's, and the model page."""
+    from ebm.maneuver import Maneuver
+
+    cid = _setup(client, tokens, campaign)
+    up, reader = tokens["uploader"], auth(tokens["reader"])
+    good = campaign.maneuvers[0].log
+    bad = campaign.maneuvers[1].log
+    wired = Maneuver("wired-wrong", bad.t, {**bad.channels, "az": -bad["az"]},
+                     bad.units, {**bad.metadata, "maneuver": "wired-wrong"}, column_order=bad.column_order)
+    held = campaign.maneuvers[2].log
+    for m in (good, wired, held):
+        assert _upload(client, up, cid, m.name + ".csv", format_maneuver_log(m).encode()).status_code == 202
+    r = client.post(f"{API}/campaigns/{cid}/models", json={"holdout": [held.name]}, headers=auth(up))
+    model_id = r.json()["model_id"]
+    assert client.get(f"{API}/models/{model_id}", headers=reader).json()["maneuvers"] is None  # not run yet
+    assert worker.drain() == 4
+    got = client.get(f"{API}/models/{model_id}", headers=reader).json()
+    assert got["ready"] and got["job"]["state"] == "succeeded" and got["holdout"] == [held.name]
+    roles = {m["name"]: m for m in got["maneuvers"]}
+    assert [m["name"] for m in got["maneuvers"]] == [good.name, "wired-wrong", held.name]  # upload order
+    assert roles[good.name]["role"] == "modeled" and roles[good.name]["reason"] is None
+    assert roles[good.name]["health"].startswith("healthy")
+    assert roles[held.name]["role"] == "held out"
+    left = roles["wired-wrong"]
+    assert left["role"] == "left out" and left["reason"].startswith("diverged when estimated: diverged: channel ")
+    camp = client.get(f"{API}/campaigns/{cid}", headers=reader).json()
+    assert camp["models"][0]["maneuvers"] == got["maneuvers"]
+    assert client.get(f"{API}/models/999999", headers=reader).status_code == 404
+    client.cookies.set("ebm_token", tokens["reader"])
+    page = client.get(f"/models/{model_id}").text
+    assert 'id="maneuvers"' in page and "wired-wrong" in page and "left out" in page
+
+
 def test_a_model_waits_for_the_campaigns_estimates(client, tokens, worker, sessions, campaign, logs):
     """A model job claimed while an estimate of its campaign is running is given back, not run, not charged."""
     cid = _setup(client, tokens, campaign)
@@ -194,8 +231,10 @@ def test_a_model_waits_for_the_campaigns_estimates(client, tokens, worker, sessi
 
 def test_errors_are_json_a_person_can_act_on(client, tokens, campaign):
     reader, up = auth(tokens["reader"]), auth(tokens["uploader"])
-    r = client.get(f"{API}/models/99", headers=reader)
+    r = client.get(f"{API}/models/99/figures", headers=reader)
     assert r.status_code == 404 and "no route" in r.json()["message"]
+    r = client.get(f"{API}/models/99", headers=reader)
+    assert r.status_code == 404 and r.json() == {"message": "no model with id 99", "status": 404}
     r = client.get(f"{API}/models/99/coefficients", headers=reader)
     assert r.status_code == 404 and r.json() == {"message": "no model with id 99", "status": 404}
     cid = _setup(client, tokens, campaign)
