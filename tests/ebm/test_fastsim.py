@@ -29,7 +29,8 @@ def test_the_compiled_model_is_evaluate_one_everywhere(default_run):
 
 
 def test_the_compiled_flight_is_the_python_flight(default_run):
-    """The whole validation flights of six maneuvers: the same states at every sample, the same stop."""
+    """The whole validation flights of six maneuvers (every one flies to its end), and a flight that leaves the
+    envelope: the same states at every sample, the same stop."""
     r = default_run
     stopped = negative_beta = 0
     for sh in r.smoothed[:4] + r.smoothed[6:8]:
@@ -44,7 +45,22 @@ def test_the_compiled_flight_is_the_python_flight(default_run):
         stopped += ref.stopped_at is not None
         u, v, w = ref.x[ok.all(axis=1)][:, r.aircraft.layout.VEL].T
         negative_beta += bool(np.any(v < -0.5))
-    assert stopped >= 1 and negative_beta >= 1  # a flight left the envelope, one mirrored its sideslip
+    assert negative_beta >= 1  # a flight mirrored its sideslip
+    # and one that must leave the envelope: pitched up 90 deg at 3.2 m/s, gravity takes V below 3 m/s at once
+    from ebm.simulate import fly_model
+
+    sh = r.smoothed[0]
+    S = sh.layout
+    x0 = sh.x[0].copy()
+    x0[S.VEL] = (3.2, 0.0, 0.0)
+    x0[S.QUAT] = (np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0)
+    controls = {c: sh.maneuver[c] for c in r.model.controls}
+    ref = fly_model(r.model, r.aircraft, x0, sh.t, controls, layout=S, reference=True)
+    got = fly_model(r.model, r.aircraft, x0, sh.t, controls, layout=S)
+    assert ref[1] is not None and ref[1] < sh.t[0] + 1.0 and got[1:] == ref[1:]
+    assert np.array_equal(np.isnan(got[0]), np.isnan(ref[0]))
+    ok = np.isfinite(ref[0])
+    assert np.allclose(got[0][ok], ref[0][ok], rtol=1e-9, atol=1e-9)
 
 
 def test_a_control_the_model_needs_must_be_given(default_run):
