@@ -291,6 +291,31 @@ def test_run_regression_thresholds_reach_the_fits(simulated, tmp_path, capsys):
     assert e.value.code == 2 and "--f-remove" in capsys.readouterr().err
 
 
+def test_run_selection_settings_reach_the_fits_and_the_kept_inputs(simulated, tmp_path, capsys):
+    """--selection, --maneuver-offsets and --bonferroni-primary go into every fit, model.json and run.json (which
+    ebm diagnose repeats the run from); without them the fits are 'robust' with the primary terms' own test."""
+    import json
+
+    from ebm.io import read_inputs
+
+    out, _ = simulated
+    res = tmp_path / "res"
+    assert main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(res), "--no-figures",
+                 "--quiet", "--no-diagnose", "--selection", "effective", "--maneuver-offsets",
+                 "--bonferroni-primary"]) == 0
+    reg = json.loads((res / "model.json").read_text())["regression"]
+    assert reg["selection"] == "effective" and reg["maneuver_offsets"] is True and reg["primary_uncorrected"] is False
+    assert {f["selection"] for f in json.loads((res / "model.json").read_text())["fits"] if f["status"] == "fitted"} \
+        <= {"effective"}
+    kept = read_inputs(res)[3]
+    assert kept["selection"] == "effective" and kept["maneuver_offsets"] is True and kept["primary_uncorrected"] is False
+    plain = tmp_path / "plain"
+    assert main(["run", "--aircraft", str(out / "aircraft.json"), str(out / "logs"), "--out", str(plain),
+                 "--no-figures", "--quiet", "--no-diagnose"]) == 0
+    reg = json.loads((plain / "model.json").read_text())["regression"]
+    assert reg["selection"] == "robust" and reg["maneuver_offsets"] is False and reg["primary_uncorrected"] is True
+
+
 def test_run_refuses_an_unknown_holdout(simulated, tmp_path, capsys):
     """--holdout naming no maneuver is a one-line error listing the maneuvers."""
     out, _ = simulated
