@@ -18,7 +18,10 @@ stall held out, and measures the identified model against JSBSim's aerodynamics
   offsets over the centre spacing.  The subspace's own fitted term (``fit_term``, where the stepwise
   regression selected it) is reported beside it;
 * static CL, Cm, CD at the centre of every subspace with at least 50 samples: within 0.05, 0.02 and
-  10 % of the truth;
+  10 % of the truth; and the same at the mean alpha and |beta| of the subspace's samples (``at_data``,
+  ``static_share_at_data``): a subspace the campaign crossed in a sliver (0.4-0.7 deg of alpha at one
+  edge) has its centre value extrapolated from there, and the two tell a model wrong where it was flown
+  from one extrapolated where it was not;
 * the held-out stall: Theil U and R^2 of q, and of a_z about its measured mean (a_z itself sits near
   -g, where Theil U is small for any model).
 
@@ -99,14 +102,14 @@ def score(result, holdout: str, truth=truth_coefficients, control_limits=None) -
                                "fit_term": own,
                                "fit_term_hit": None if own is None else bool(abs(own - t) <= DERIVATIVE_TOLERANCE * abs(t))})
         if ss.n >= STATIC_MIN_SAMPLES:
-            one = {k: np.array([v]) for k, v in pt.items()}
-            mv, tv = model.evaluate(one), truth(one)
             row = {"subspace": sid, "samples": ss.n, "alpha_deg": float(np.degrees(pt["alpha"])),
-                   "beta_deg": float(np.degrees(pt["beta"]))}
-            for c in ("CL", "Cm", "CD"):
-                m, t = float(mv[c][0]), float(tv[c][0])
-                err = (m / t - 1.0) if c == "CD" else (m - t)
-                row[c] = {"model": m, "truth": t, "error": err, "hit": bool(abs(err) < STATIC_TOLERANCE[c])}
+                   "beta_deg": float(np.degrees(pt["beta"])), **_statics(model, truth, pt, control_limits)}
+            # where the samples are: a subspace the campaign crossed in a sliver is flown there, not at its centre
+            at_data = {**pt, "alpha": float(np.mean(ss.data["alpha"])), "beta": float(np.mean(ss.data["beta"]))}
+            row["at_data"] = {"alpha_deg": float(np.degrees(at_data["alpha"])), "beta_deg": float(np.degrees(at_data["beta"])),
+                              "alpha_range_deg": [float(np.degrees(np.min(ss.data["alpha"]))),
+                                                  float(np.degrees(np.max(ss.data["alpha"])))],
+                              **_statics(model, truth, at_data, control_limits)}
             statics.append(row)
     out = {"derivatives": derivs, "statics": statics}
     out["derivative_share"] = {name: _share([d for d in derivs if d["derivative"] == name]) for name, _, _ in DERIVATIVES}
@@ -114,7 +117,24 @@ def score(result, holdout: str, truth=truth_coefficients, control_limits=None) -
     selected = [{"hit": d["fit_term_hit"]} for d in derivs if d["fit_term"] is not None]
     out["fit_term_share"] = {**_share(selected), "not_selected": len(derivs) - len(selected)}
     out["static_share"] = {c: _share([{"hit": s[c]["hit"]} for s in statics]) for c in ("CL", "Cm", "CD")}
+    out["static_share_at_data"] = {c: _share([{"hit": s["at_data"][c]["hit"]} for s in statics]) for c in ("CL", "Cm", "CD")}
     out["holdout"] = validation(result, holdout)
+    return out
+
+
+def _statics(model, truth, point, control_limits=None) -> dict:
+    """CL, Cm, CD of the model and the truth at ``point`` (controls clipped to their travel), each with its error
+    (CD relative) and whether it is within :data:`STATIC_TOLERANCE`."""
+    one = {k: np.array([v]) for k, v in point.items()}
+    for c, (lo, hi) in (control_limits or {}).items():
+        if c in one:
+            one[c] = np.clip(one[c], lo, hi)
+    mv, tv = model.evaluate(one), truth(one)
+    out = {}
+    for c in ("CL", "Cm", "CD"):
+        m, t = float(mv[c][0]), float(tv[c][0])
+        err = (m / t - 1.0) if c == "CD" else (m - t)
+        out[c] = {"model": m, "truth": t, "error": err, "hit": bool(abs(err) < STATIC_TOLERANCE[c])}
     return out
 
 
@@ -162,6 +182,15 @@ def report(numbers: dict) -> str:
                      f"{r['Cm']['truth']:>7.4f} {r['CD']['model']:>8.4f}{flag(r, 'CD')} {r['CD']['truth']:>7.4f}")
     lines.append("  share: " + ", ".join(f"{c} {v['hits']} of {v['total']} ({v['share']:.2f})" for c, v in s["static_share"].items())
                  + "   (* a miss)")
+    lines.append("  at the mean alpha and |beta| of each subspace's samples instead of its centre: "
+                 + ", ".join(f"{c} {v['hits']} of {v['total']}" for c, v in s["static_share_at_data"].items()))
+    for r in s["statics"]:
+        if not all(r[c]["hit"] for c in ("CL", "Cm", "CD")):
+            d = r["at_data"]
+            lines.append(f"    {r['subspace']}: samples at alpha {d['alpha_range_deg'][0]:.1f} .. {d['alpha_range_deg'][1]:.1f} deg "
+                         f"(centre {r['alpha_deg']:.1f}), mean |beta| {d['beta_deg']:.1f} (centre {r['beta_deg']:.1f}); there: "
+                         + ", ".join(f"{c} {d[c]['model']:.4g} / {d[c]['truth']:.4g}" + ("" if d[c]["hit"] else " *")
+                                     for c in ("CL", "Cm", "CD")))
     lines.append("")
     h = s["holdout"]
     if h.get("estimated"):
