@@ -8,8 +8,9 @@ import math
 import re
 from datetime import datetime, timezone
 
-from ebm.aircraft import Aircraft
+from ebm.aircraft import Aircraft, AircraftError, for_maneuver
 from ebm.io import (
+    AIRCRAFT_FILE_KEY,
     coefficients_table,
     format_innovations,
     format_smoothed,
@@ -55,6 +56,18 @@ def maneuver_from_bytes(data: bytes, source: str, name: str | None, aircraft: Ai
 
         m = replace(m, name=name)
     return m
+
+
+def maneuver_aircraft(m: Maneuver, aircraft: Aircraft, source: str) -> Aircraft:
+    """The aircraft the service estimates ``m`` with: the campaign's, with the mass properties the log's metadata
+    gives (:func:`ebm.aircraft.for_maneuver`).  Raises AircraftError naming ``source`` for bad mass metadata, and
+    for a log that names an aircraft file of its own (a campaign has one aircraft; the service keeps no other
+    files): checked at upload, so that such a log is refused there rather than failing as a job."""
+    if AIRCRAFT_FILE_KEY in m.metadata:
+        raise AircraftError(f"{source}: metadata {AIRCRAFT_FILE_KEY} = {m.metadata[AIRCRAFT_FILE_KEY]!r}: the service "
+                            f"estimates every log of a campaign with the campaign's aircraft; upload this log into a "
+                            f"campaign of the aircraft it names (and without that line)")
+    return for_maneuver(aircraft, m.metadata, source)
 
 
 def report_html(result, diagnosis=None) -> str:

@@ -24,10 +24,10 @@ from collections.abc import Callable
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from ebm.aircraft import AircraftError, for_maneuver
+from ebm.aircraft import AircraftError
 from ebm.coefficients import ThrustError, coefficient_history
 from ebm.estimation import EstimationError, estimate, tuning_for
-from ebm.io import AIRCRAFT_FILE_KEY, LogError
+from ebm.io import LogError
 from ebm.diagnosis import DiagnosisConfig, diagnose
 from ebm.pipeline import RunError, run
 from ebm.regression import RegressionConfig
@@ -39,6 +39,7 @@ from .convert import (
     aircraft_from_bytes,
     dumps,
     estimation_row,
+    maneuver_aircraft,
     maneuver_from_bytes,
     maneuver_status,
     model_rows,
@@ -165,11 +166,7 @@ class Worker:
         try:
             aircraft = aircraft_from_bytes(ac_bytes, f"aircraft {aircraft_row.id}")
             maneuver = maneuver_from_bytes(data, filename, name, aircraft)
-            if AIRCRAFT_FILE_KEY in maneuver.metadata:
-                raise JobFailed(f"{filename}: metadata {AIRCRAFT_FILE_KEY} = {maneuver.metadata[AIRCRAFT_FILE_KEY]!r}: "
-                                f"the service estimates every log of a campaign with the campaign's aircraft; upload "
-                                f"this log into a campaign of the aircraft it names (and without that line)")
-            aircraft = for_maneuver(aircraft, maneuver.metadata, filename)  # its own mass properties, if it gives any
+            aircraft = maneuver_aircraft(maneuver, aircraft, filename)  # its own mass properties, if it gives any
         except (AircraftError, LogError) as e:
             raise JobFailed(str(e)) from None
         beat.progress(0.1, "filter and smoother")

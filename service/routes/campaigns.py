@@ -12,7 +12,7 @@ from ebm.aircraft import AircraftError
 from ebm.io import LogError
 
 from .. import queue
-from ..convert import aircraft_from_bytes, job_public, maneuver_from_bytes, model_maneuvers, utc
+from ..convert import aircraft_from_bytes, job_public, maneuver_aircraft, maneuver_from_bytes, model_maneuvers, utc
 from ..auth import Caller
 from ..deps import get_session, require
 from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
@@ -141,6 +141,7 @@ def accept_upload(session: Session, settings, caller: Caller, campaign_id: int, 
     try:
         aircraft = aircraft_from_bytes(ac_bytes, f"aircraft {ac_id}")
         m = maneuver_from_bytes(data, filename, (name or "").strip() or None, aircraft)
+        maneuver_aircraft(m, aircraft, filename)  # a log the worker could not estimate is refused here
     except (LogError, AircraftError) as e:
         raise HTTPException(422, f"{e} (the file's bytes are stored as sha256 {digest}; nothing else was)") from None
     existing = _existing(session, campaign_id, digest)  # the same bytes arrived in another request meanwhile

@@ -209,6 +209,23 @@ def test_a_model_says_per_maneuver_what_it_modeled_held_out_and_left_out_and_why
     assert 'id="maneuvers"' in page and "wired-wrong" in page and "left out" in page
 
 
+def test_a_log_the_worker_could_not_estimate_is_refused_at_upload(client, tokens, campaign):
+    """A log naming an aircraft file of its own (a campaign has one aircraft), or with mass metadata that is not
+    a number, is a 422 at upload naming the field, not a job that fails later; its own mass is accepted."""
+    from dataclasses import replace
+
+    cid = _setup(client, tokens, campaign)
+    up = tokens["uploader"]
+    log = campaign.maneuvers[0].log
+    for extra, words in (({"aircraft_file": "other.json"}, "aircraft_file = 'other.json'"),
+                         ({"mass": "heavy"}, "mass = 'heavy'")):
+        m = replace(log, name=f"odd-{len(words)}", metadata={**log.metadata, **extra, "maneuver": f"odd-{len(words)}"})
+        r = _upload(client, up, cid, f"{m.name}.csv", format_maneuver_log(m).encode())
+        assert r.status_code == 422 and words in r.json()["message"], r.text
+    own = replace(log, metadata={**log.metadata, "mass": "640"})
+    assert _upload(client, up, cid, "own-mass.csv", format_maneuver_log(own).encode()).status_code == 202
+
+
 def test_a_model_waits_for_the_campaigns_estimates(client, tokens, worker, sessions, campaign, logs):
     """A model job claimed while an estimate of its campaign is running is given back, not run, not charged."""
     cid = _setup(client, tokens, campaign)
