@@ -969,10 +969,12 @@ class _Search:
         theta = linalg.cho_solve(chol, self.b[idx])
         return chol, theta, self.y - self.As[:, idx] @ theta
 
-    # --- nominal: partial F against fixed thresholds ---------------------------
-
-    def nominal(self):
-        cfg, n = self.config, self.n
+    def forward_backward(self, enter_rank, enters, leave_rank, leaves):
+        """Forward-backward steps from the forced terms on the RSS of the Gram matrix, one term in and one out a
+        step at most: the admissible candidate of largest ``enter_rank(rss, new_rss, size)`` enters where
+        ``enters(rss, new_rss, rank)``, then the free term of smallest ``leave_rank(rss, new_rss, size)`` leaves
+        where ``leaves(rss, new_rss, rank)`` (``size`` the terms in the model, ``new_rss`` with the term in or
+        out), until a step changes nothing."""
         model = list(self.forced)
         rss = self.rss(model)[0]
         for _ in range(4 * len(self.pool) + 4):
@@ -985,11 +987,10 @@ class _Search:
                     new_rss, _ = self.rss(model + [t])
                     if new_rss is None:
                         continue
-                    dof = n - (len(model) + 2)
-                    F = (rss - new_rss) / (new_rss / dof) if new_rss > 0 and dof > 0 else 0.0
-                    if best is None or F > best[0]:
-                        best = (F, t, new_rss)
-            if best is not None and best[0] > cfg.f_enter:
+                    rank = enter_rank(rss, new_rss, len(model))
+                    if best is None or rank > best[0]:
+                        best = (rank, t, new_rss)
+            if best is not None and enters(rss, best[2], best[0]):
                 model.append(best[1])
                 rss = best[2]
                 changed = True
@@ -998,17 +999,32 @@ class _Search:
                 if t in self.forced:
                     continue
                 new_rss, _ = self.rss([u for u in model if u is not t])
-                dof = n - (len(model) + 1)
-                F = (new_rss - rss) / (rss / dof) if rss > 0 and dof > 0 else np.inf
-                if worst is None or F < worst[0]:
-                    worst = (F, t, new_rss)
-            if worst is not None and worst[0] < cfg.f_remove:
+                rank = leave_rank(rss, new_rss, len(model))
+                if worst is None or rank < worst[0]:
+                    worst = (rank, t, new_rss)
+            if worst is not None and leaves(rss, worst[2], worst[0]):
                 model.remove(worst[1])
                 rss = worst[2]
                 changed = True
             if not changed:
                 break
         return model
+
+    # --- nominal: partial F against fixed thresholds ---------------------------
+
+    def nominal(self):
+        cfg, n = self.config, self.n
+
+        def f_enter(rss, new_rss, size):
+            dof = n - (size + 2)
+            return (rss - new_rss) / (new_rss / dof) if new_rss > 0 and dof > 0 else 0.0
+
+        def f_leave(rss, new_rss, size):
+            dof = n - (size + 1)
+            return (new_rss - rss) / (rss / dof) if rss > 0 and dof > 0 else np.inf
+
+        return self.forward_backward(f_enter, lambda rss, new, F: F > cfg.f_enter,
+                                     f_leave, lambda rss, new, F: F < cfg.f_remove)
 
     # --- effective: colour-corrected partial F at a stated significance ----------
 
@@ -1064,6 +1080,12 @@ class _Search:
             return theta ** 2 / (s2 * aPa)
         return theta ** 2 / (s2 * np.einsum("ij,ij,i->j", A, A, spread) * aPa / np.einsum("ij,ij->j", A, A))
 
+    def limits(self, terms, alpha: float, m: int, dof: float) -> np.ndarray:
+        """Each term's F(1, dof) quantile at ``1 - alpha / m`` (Bonferroni over ``m``), a primary term's at
+        ``1 - alpha`` (tested on its own)."""
+        corrected, own = _f_quantile(1.0 - alpha / m, dof), _f_quantile(1.0 - alpha, dof)
+        return np.array([own if id(t) in self.primary else corrected for t in terms])
+
     def effective_search(self, shape, spread, colour: ResidualColour):
         """Forward-backward with each term's partial F from its effective sample count (:meth:`term_f`),
         against the F(1, n_eff - p) quantiles at ``1 - alpha_enter / m`` and ``1 - alpha_remove / m`` (m the
@@ -1084,9 +1106,7 @@ class _Search:
                 cc = np.einsum("ij,ij->j", Ct, Ct)
                 th = (Ct.T @ e0) / cc
                 F = self.term_f(Ct / cc, th, (float(e0 @ e0) - th ** 2 * cc) / (n - p - 1), shape, spread)
-                dof = colour.n_eff - (p + 1) - self.extra
-                limit = np.array([_f_quantile(1.0 - cfg.alpha_enter / (1 if id(t) in self.primary else out), dof)
-                                  for t in cands])
+                limit = self.limits(cands, cfg.alpha_enter, out, colour.n_eff - (p + 1) - self.extra)
                 k = int(np.argmax(np.where(np.isfinite(limit), F / limit, 0.0)))  # the strongest evidence for its own test
                 if F[k] > limit[k]:
                     model.append(cands[k])
@@ -1099,8 +1119,8 @@ class _Search:
                 A = self.As[:, idx] @ linalg.cho_solve(chol, np.eye(p))  # (n, p): the rows of (X^T X)^-1 X^T
                 F = self.term_f(A, theta, float(e0 @ e0) / (n - p), shape, spread)[1:]
                 m = len(self.pool) - len(free) + 1
-                limit = {j: _f_quantile(1.0 - cfg.alpha_remove / (1 if id(model[j]) in self.primary else m),
-                                        colour.n_eff - p - self.extra) for j in free}
+                limit = dict(zip(free, self.limits([model[j] for j in free], cfg.alpha_remove, m,
+                                                   colour.n_eff - p - self.extra)))
                 k = min(free, key=lambda j: F[j] / limit[j])
                 if F[k] < limit[k]:
                     model.pop(k)
@@ -1118,34 +1138,8 @@ class _Search:
         more than ``sigma_max^2 / n_eff``."""
         n = self.n
         penalty = float(np.var(self.y)) / self.shape(self.reference())[2].n_eff
-        model = list(self.forced)
-        rss = self.rss(model)[0]
-        for _ in range(4 * len(self.pool) + 4):
-            changed = False
-            best = None
-            if self.room(model):
-                for t in self.pool:
-                    if t not in model:
-                        new_rss, _ = self.rss(model + [t])
-                        if new_rss is not None and (best is None or new_rss < best[0]):
-                            best = (new_rss, t)
-            if best is not None and (rss - best[0]) / n > penalty:
-                model.append(best[1])
-                rss = best[0]
-                changed = True
-            worst = None
-            for t in model:
-                if t not in self.forced:
-                    new_rss, _ = self.rss([u for u in model if u is not t])
-                    if worst is None or new_rss < worst[0]:
-                        worst = (new_rss, t)
-            if worst is not None and (worst[0] - rss) / n < penalty:
-                model.remove(worst[1])
-                rss = worst[0]
-                changed = True
-            if not changed:
-                break
-        return model
+        return self.forward_backward(lambda rss, new, size: -new, lambda rss, new, rank: (rss - new) / n > penalty,
+                                     lambda rss, new, size: new, lambda rss, new, rank: (new - rss) / n < penalty)
 
     # --- cv: leave-one-maneuver-out prediction error ----------------------------
 
