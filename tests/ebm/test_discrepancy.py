@@ -8,6 +8,8 @@ from ebm.diagnosis import pooled_improvement
 from ebm.discrepancy import effective_factor, innovation_windows
 from ebm.hypotheses import advance, filter_nll
 
+from .synthetic_fits import cubic_roll_damping
+
 
 def test_effective_factor_of_an_ar1_process_is_its_integrated_autocorrelation():
     """AR(1) with phi = 0.5: 1 + 2 sum phi^k = (1 + phi) / (1 - phi) = 3 (lags 1-10: 2.998)."""
@@ -95,12 +97,8 @@ def test_the_sparse_search_names_the_term_a_fit_lacks():
     from ebm.discrepancy import Evidence
     from ebm.regression import RegressionConfig, stepwise
 
-    rng = np.random.default_rng(2)
-    n = 600
-    d = {"alpha": rng.uniform(0.05, 0.1, n), "beta": rng.uniform(-0.1, 0.1, n), "p_hat": rng.uniform(-0.12, 0.12, n),
-         "q_hat": rng.normal(0, 0.01, n), "r_hat": rng.normal(0, 0.01, n), "alpha_dot_hat": rng.normal(0, 0.01, n),
-         "da": rng.normal(0, 0.05, n)}
-    d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
+    d = cubic_roll_damping()
+    n = d["Cl"].size
     d["sigma_Cl"] = np.full(n, 0.001)
     # the search is what is tested, on the fit the 'nominal' rule makes (alpha, beta, p_hat and da): under the
     # default rule these i.i.d. samples (no times: every sample its own run) also admit beta*p_hat at F 10,

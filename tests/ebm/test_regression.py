@@ -22,6 +22,8 @@ from ebm.regression import (
 )
 from ebm.threads import one_blas_thread
 
+from .synthetic_fits import cubic_roll_damping
+
 
 def _data(n=800, seed=0):
     rng = np.random.default_rng(seed)
@@ -373,12 +375,7 @@ def test_robust_rule_ignores_a_product_term_made_by_a_growing_lack_of_fit():
     'effective' test (F about 10, the residual variance taken as constant) but not the 'robust' one, which
     weights each term's variance by the squared residuals; on the long maneuvers with AR(1) residuals
     'robust' keeps every true term and enters at most 0.3 spurious ones a fit (measured 0.18)."""
-    rng = np.random.default_rng(2)
-    n = 600
-    d = {"alpha": rng.uniform(0.05, 0.1, n), "beta": rng.uniform(-0.1, 0.1, n), "p_hat": rng.uniform(-0.12, 0.12, n),
-         "q_hat": rng.normal(0, 0.01, n), "r_hat": rng.normal(0, 0.01, n), "alpha_dot_hat": rng.normal(0, 0.01, n),
-         "da": rng.normal(0, 0.05, n)}
-    d["Cl"] = -0.1 * d["beta"] - 0.4 * d["p_hat"] + 40.0 * d["p_hat"] ** 3 + rng.normal(0, 0.001, n)
+    d = cubic_roll_damping()
     effective = stepwise("C3", "Cl", d, RegressionConfig(selection="effective"), controls=("da",))
     robust = stepwise("C3", "Cl", d, RegressionConfig(selection="robust"), controls=("da",))
     assert effective.term("beta*p_hat") is not None
