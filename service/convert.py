@@ -117,6 +117,13 @@ def model_maneuvers(row: ModelRow) -> list[dict] | None:
     return None if row.maneuver_status is None else json.loads(row.maneuver_status)
 
 
+def model_public(row: ModelRow) -> dict:
+    """A model's settings, whether it is ready, and its :func:`model_maneuvers` (the API's view of the row)."""
+    return {"id": row.id, "campaign_id": row.campaign_id, "holdout": json.loads(row.holdout),
+            "options": json.loads(row.options), "diagnose": bool(row.diagnose), "created_at": utc(row.created_at),
+            "ready": row.model_json is not None, "maneuvers": model_maneuvers(row)}
+
+
 def model_rows(model: ModelRow, result) -> list[tuple[FitRow, list[TermRow]]]:
     """Fill ``model`` from an ebm RunResult; return its fit rows, each with its term rows (``fit_id`` unset)."""
     model.model_json = dumps(result.model.to_dict())

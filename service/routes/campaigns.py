@@ -12,7 +12,7 @@ from ebm.aircraft import AircraftError
 from ebm.io import LogError
 
 from .. import queue
-from ..convert import aircraft_from_bytes, job_public, maneuver_aircraft, maneuver_from_bytes, model_maneuvers, utc
+from ..convert import aircraft_from_bytes, job_public, maneuver_aircraft, maneuver_from_bytes, model_public, utc
 from ..auth import Caller
 from ..deps import get_session, require
 from ..models import AircraftRow, Campaign, Job, JobKind, ManeuverResult, ManeuverRow, ModelRow, Role, utcnow
@@ -75,11 +75,9 @@ def get_campaign(campaign_id: RowId, caller: Caller = Depends(require(Role.reade
             "diverged": results[m.id].diverged if m.id in results else None,
             "health": results[m.id].health if m.id in results else None,
         } for m in mans],
-        "models": [{"id": m.id, "holdout": json.loads(m.holdout), "options": json.loads(m.options),
-                    "diagnose": bool(m.diagnose), "created_at": utc(m.created_at),
+        "models": [{**model_public(m),
                     "job_id": last[("model", m.id)].id if ("model", m.id) in last else None,
-                    "state": last[("model", m.id)].state if ("model", m.id) in last else None,
-                    "maneuvers": model_maneuvers(m)} for m in models],
+                    "state": last[("model", m.id)].state if ("model", m.id) in last else None} for m in models],
         "jobs": [job_public(j) for j in jobs],
     }
 

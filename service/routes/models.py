@@ -8,7 +8,7 @@ from fastapi.responses import Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
-from ..convert import fit_public, job_public, model_maneuvers, utc
+from ..convert import fit_public, job_public, model_public
 from ..auth import Caller
 from ..deps import get_session, require
 from ..models import FitRow, JobKind, ModelRow, Role
@@ -33,10 +33,7 @@ def get_model(model_id: RowId, caller: Caller = Depends(require(Role.reader)), s
     with the reason (the filter diverged, the estimation failed); ``maneuvers`` is null until the job has run."""
     row = owned_or_404(session, caller, ModelRow, model_id, "model")
     job = latest_job(session, JobKind.model, model_id=model_id)
-    return {"id": row.id, "campaign_id": row.campaign_id, "holdout": json.loads(row.holdout),
-            "options": json.loads(row.options), "diagnose": bool(row.diagnose), "created_at": utc(row.created_at),
-            "ready": row.model_json is not None, "job": None if job is None else job_public(job),
-            "maneuvers": model_maneuvers(row)}
+    return {**model_public(row), "job": None if job is None else job_public(job)}
 
 
 @router.get("/{model_id}/subspaces")
